@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# One-time setup on a fresh Debian/Ubuntu machine (run as root, or with sudo available).
+# Installs the offscreen-rendering libraries robosuite needs, a CPU build of torch unless a
+# CUDA one is wanted, and the uvt package with its dev extras into the active Python.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+SUDO=""
+if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
+if command -v apt-get >/dev/null; then
+  # libegl1 / libosmesa6: MuJoCo offscreen rendering (MUJOCO_GL=egl or osmesa) without a display.
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends \
+    libegl1 libosmesa6 libgl1 libglfw3 >/dev/null
+fi
+
+PIP="python -m pip"
+# A bare `torch` requirement pulls a multi-GB CUDA build. Take the CPU build unless
+# UVT_TORCH says otherwise (e.g. UVT_TORCH=cuda to keep or install a CUDA torch).
+if [ "${UVT_TORCH:-cpu}" = cpu ] && ! python -c "import torch" 2>/dev/null; then
+  $PIP install -q "torch==2.13.0" \
+    || $PIP install -q "torch==2.13.0" --index-url https://download.pytorch.org/whl/cpu
+fi
+$PIP install -q -e ".[dev]"
+# robosuite depends on opencv-python (GUI build); it shares the cv2 module with
+# opencv-python-headless and breaks it. Keep only the headless build.
+if $PIP show -q opencv-python >/dev/null 2>&1; then
+  $PIP uninstall -y -q opencv-python
+  $PIP install -q --force-reinstall --no-deps "opencv-python-headless>=4.8,<5"
+fi
+python -c "import cv2, torch, robosuite, uvt; print('uvt setup ok: torch', torch.__version__, '| cv2', cv2.__version__)"

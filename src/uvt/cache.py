@@ -1,0 +1,133 @@
+"""Content-addressed artifact store for pipeline stages.
+
+A stage's key is the hash of (stage name, its config subtree, its upstream keys, the stage's code
+version). An artifact is a directory ``<root>/<stage>/<key>/``; it is built in a temporary sibling
+directory and renamed into place only once complete, so a killed run never leaves something a later
+run would take for a finished artifact. ``meta.json`` inside records what made it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+import uuid
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+META = "meta.json"
+
+
+def _plain(obj: Any) -> Any:
+    """Turn an OmegaConf node / mapping / sequence into plain, JSON-stable values."""
+    try:
+        from omegaconf import DictConfig, ListConfig, OmegaConf
+
+        if isinstance(obj, (DictConfig, ListConfig)):
+            return OmegaConf.to_container(obj, resolve=True)
+    except ImportError:  # pragma: no cover - omegaconf is a hard dependency
+        pass
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def stage_key(stage: str, config: Any, upstream: Mapping[str, str] | None = None, version: str = "1") -> str:
+    """Hash of a stage's config subtree, its upstream keys and its code version (16 hex chars)."""
+    payload = {
+        "stage": stage,
+        "config": _plain(config),
+        "upstream": dict(sorted((upstream or {}).items())),
+        "version": str(version),
+    }
+    blob = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Artifact:
+    stage: str
+    key: str
+    path: Path
+
+    @property
+    def meta(self) -> dict:
+        return json.loads((self.path / META).read_text())
+
+
+class ArtifactCache:
+    """Directory-backed store. ``root`` defaults to ``$UVT_CACHE`` when set."""
+
+    def __init__(self, root: str | os.PathLike | None = None):
+        env = os.environ.get("UVT_CACHE")
+        self.root = Path(env if env else (root or ".cache/uvt")).expanduser().resolve()
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def path(self, stage: str, key: str) -> Path:
+        return self.root / stage / key
+
+    def get(self, stage: str, key: str) -> Artifact | None:
+        """The finished artifact, or None. Only a directory with ``meta.json`` counts as finished."""
+        p = self.path(stage, key)
+        if (p / META).is_file():
+            return Artifact(stage, key, p)
+        return None
+
+    @contextlib.contextmanager
+    def build(self, stage: str, key: str, meta: Mapping[str, Any] | None = None) -> Iterator[Path]:
+        """Yield an empty temporary directory; on success publish it atomically as the artifact.
+
+        On any exception (or a kill) the temporary directory is removed (or left with a ``.tmp-``
+        name that ``get`` never returns and ``clean_partial`` sweeps).
+        """
+        final = self.path(stage, key)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        tmp = final.parent / f".tmp-{key}-{uuid.uuid4().hex[:8]}"
+        tmp.mkdir()
+        t0 = time.time()
+        try:
+            yield tmp
+            info = {"stage": stage, "key": key, "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                    "build_seconds": round(time.time() - t0, 3), **_plain(dict(meta or {}))}
+            (tmp / META).write_text(json.dumps(info, indent=2, default=str))
+            if final.exists():  # another process finished the same key first: keep theirs
+                shutil.rmtree(tmp, ignore_errors=True)
+            else:
+                os.replace(tmp, final)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+    def clean_partial(self) -> int:
+        """Remove temporary directories left by killed builds. Returns how many were removed."""
+        n = 0
+        for tmp in self.root.glob("*/.tmp-*"):
+            shutil.rmtree(tmp, ignore_errors=True)
+            n += 1
+        return n
+
+
+def cached_stage(cache: ArtifactCache, stage: str, key: str, build_fn, meta: Mapping[str, Any] | None = None,
+                 force: bool = False) -> tuple[Artifact, bool]:
+    """Return (artifact, hit). ``build_fn(tmp_dir)`` writes the artifact's files on a miss."""
+    art = None if force else cache.get(stage, key)
+    if art is not None:
+        log.info("cache hit: %s/%s (%s)", stage, key, art.path)
+        return art, True
+    if force and cache.get(stage, key) is not None:
+        shutil.rmtree(cache.path(stage, key))
+    with cache.build(stage, key, meta) as tmp:
+        build_fn(tmp)
+    return cache.get(stage, key), False

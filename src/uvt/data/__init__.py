@@ -1,0 +1,1 @@
+"""Demonstration data: HDF5 files, chunked samples, normalisation, LightningDataModule."""

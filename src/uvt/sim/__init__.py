@@ -1,0 +1,1 @@
+"""Simulation: robosuite tasks, scripted experts, env factory, collection and the episode runner."""
