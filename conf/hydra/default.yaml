@@ -1,0 +1,14 @@
+# Stable run directories: the same run_name (or the same sweep point) always lands in the same
+# folder, which is what lets a killed run or sweep be resumed.
+run:
+  dir: ${paths.output_dir}/${run_name}
+sweep:
+  dir: ${paths.output_dir}/sweeps/${run_name}
+  subdir: ${hydra.job.override_dirname}
+job:
+  chdir: false
+  config:
+    override_dirname:
+      kv_sep: "="
+      item_sep: ","
+      exclude_keys: [run_name, +experiment, experiment, +sweep, sweep, force, resume]

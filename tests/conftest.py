@@ -1,0 +1,17 @@
+import os
+
+import pytest
+import torch
+
+# Tests must be deterministic and must not compete for the 2 cores with themselves.
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("WANDB_MODE", "offline")
+torch.set_num_threads(1)
+
+
+@pytest.fixture
+def cache_env(tmp_path, monkeypatch):
+    """An isolated artifact cache for the test."""
+    monkeypatch.setenv("UVT_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"

@@ -1,0 +1,77 @@
+import multiprocessing as mp
+import os
+import signal
+import time
+
+import pytest
+
+from uvt.cache import ArtifactCache, cached_stage, stage_key
+
+
+def test_key_depends_on_config_upstream_and_version():
+    base = stage_key("mvae", {"a": 1, "b": [1, 2]}, {"codes": "k1"}, "1")
+    assert base == stage_key("mvae", {"b": [1, 2], "a": 1}, {"codes": "k1"}, "1")  # order-free
+    assert base != stage_key("mvae", {"a": 2, "b": [1, 2]}, {"codes": "k1"}, "1")
+    assert base != stage_key("mvae", {"a": 1, "b": [1, 2]}, {"codes": "k2"}, "1")
+    assert base != stage_key("mvae", {"a": 1, "b": [1, 2]}, {"codes": "k1"}, "2")
+    assert base != stage_key("lam", {"a": 1, "b": [1, 2]}, {"codes": "k1"}, "1")
+
+
+def test_build_publishes_and_hits(tmp_path, caplog):
+    cache = ArtifactCache(tmp_path)
+    calls = []
+
+    def build(d):
+        calls.append(d)
+        (d / "x.txt").write_text("hello")
+
+    art, hit = cached_stage(cache, "s", "k", build)
+    assert not hit and (art.path / "x.txt").read_text() == "hello" and art.meta["key"] == "k"
+    with caplog.at_level("INFO", logger="uvt.cache"):
+        art2, hit2 = cached_stage(cache, "s", "k", build)
+    assert hit2 and art2.path == art.path and len(calls) == 1
+    assert sum("cache hit" in r.message for r in caplog.records) == 1
+
+
+def test_failed_build_leaves_nothing(tmp_path):
+    cache = ArtifactCache(tmp_path)
+
+    def build(d):
+        (d / "half.bin").write_bytes(b"x" * 10)
+        raise RuntimeError("boom")
+
+    with pytest.raises(RuntimeError):
+        cached_stage(cache, "s", "k", build)
+    assert cache.get("s", "k") is None
+    assert list((tmp_path / "s").iterdir()) == []
+
+
+def _slow_build(root):
+    cache = ArtifactCache(root)
+
+    def build(d):
+        (d / "part.bin").write_bytes(b"x")
+        time.sleep(60)
+
+    cached_stage(cache, "s", "k", build)
+
+
+def test_killed_build_is_never_read_and_is_cleaned(tmp_path):
+    p = mp.get_context("spawn").Process(target=_slow_build, args=(str(tmp_path),))
+    p.start()
+    deadline = time.time() + 30
+    while time.time() < deadline and not list(tmp_path.glob("s/.tmp-*/part.bin")):
+        time.sleep(0.05)
+    os.kill(p.pid, signal.SIGKILL)
+    p.join()
+    cache = ArtifactCache(tmp_path)
+    assert list(tmp_path.glob("s/.tmp-*")), "the killed build should have left its temp dir"
+    assert cache.get("s", "k") is None
+    assert cache.clean_partial() == 1
+    art, hit = cached_stage(cache, "s", "k", lambda d: (d / "ok").write_text("1"))
+    assert not hit and (art.path / "ok").exists()
+
+
+def test_env_overrides_root(tmp_path, monkeypatch):
+    monkeypatch.setenv("UVT_CACHE", str(tmp_path / "env"))
+    assert ArtifactCache(tmp_path / "cfg").root == (tmp_path / "env").resolve()
