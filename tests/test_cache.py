@@ -43,7 +43,7 @@ def test_failed_build_leaves_nothing(tmp_path):
     with pytest.raises(RuntimeError):
         cached_stage(cache, "s", "k", build)
     assert cache.get("s", "k") is None
-    assert list((tmp_path / "s").iterdir()) == []
+    assert [p for p in (tmp_path / "s").iterdir() if not p.name.endswith(".lock")] == []
 
 
 def _slow_build(root):
@@ -75,3 +75,25 @@ def test_killed_build_is_never_read_and_is_cleaned(tmp_path):
 def test_env_overrides_root(tmp_path, monkeypatch):
     monkeypatch.setenv("UVT_CACHE", str(tmp_path / "env"))
     assert ArtifactCache(tmp_path / "cfg").root == (tmp_path / "env").resolve()
+
+
+def test_resumable_build_keeps_work_after_failure(tmp_path):
+    cache = ArtifactCache(tmp_path)
+
+    def first(d):
+        (d / "piece_0").write_text("done")
+        raise KeyboardInterrupt  # e.g. the user stops a long collection
+
+    with pytest.raises(KeyboardInterrupt):
+        cached_stage(cache, "demos", "k", first, resumable=True)
+    assert cache.get("demos", "k") is None
+    seen = []
+
+    def second(d):
+        seen.append(sorted(p.name for p in d.iterdir()))
+        (d / "piece_1").write_text("done")
+
+    art, hit = cached_stage(cache, "demos", "k", second, resumable=True)
+    assert not hit and seen == [["piece_0"]]
+    assert sorted(p.name for p in art.path.iterdir()) == ["meta.json", "piece_0", "piece_1"]
+    assert cache.clean_partial() == 0

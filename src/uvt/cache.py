@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from filelock import FileLock
+
 log = logging.getLogger(__name__)
 
 META = "meta.json"
@@ -86,16 +88,24 @@ class ArtifactCache:
         return None
 
     @contextlib.contextmanager
-    def build(self, stage: str, key: str, meta: Mapping[str, Any] | None = None) -> Iterator[Path]:
-        """Yield an empty temporary directory; on success publish it atomically as the artifact.
+    def build(self, stage: str, key: str, meta: Mapping[str, Any] | None = None,
+              resumable: bool = False) -> Iterator[Path]:
+        """Yield a work directory; on success publish it atomically (rename) as the artifact.
 
-        On any exception (or a kill) the temporary directory is removed (or left with a ``.tmp-``
-        name that ``get`` never returns and ``clean_partial`` sweeps).
+        Default: a fresh ``.tmp-*`` directory, removed on failure (a kill leaves it for
+        ``clean_partial``). ``resumable=True``: the stable ``.work-<key>`` directory, kept on failure
+        or kill so that a stage whose builder writes kill-safe pieces (demo collection) continues
+        where it stopped. Neither is ever returned by ``get``.
         """
         final = self.path(stage, key)
         final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = final.parent / f".tmp-{key}-{uuid.uuid4().hex[:8]}"
-        tmp.mkdir()
+        if resumable:
+            tmp = final.parent / f".work-{key}"
+            tmp.mkdir(exist_ok=True)
+            (tmp / META).unlink(missing_ok=True)
+        else:
+            tmp = final.parent / f".tmp-{key}-{uuid.uuid4().hex[:8]}"
+            tmp.mkdir()
         t0 = time.time()
         try:
             yield tmp
@@ -107,7 +117,8 @@ class ArtifactCache:
             else:
                 os.replace(tmp, final)
         except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+            if not resumable:
+                shutil.rmtree(tmp, ignore_errors=True)
             raise
 
     def clean_partial(self) -> int:
@@ -119,15 +130,24 @@ class ArtifactCache:
         return n
 
 
+    def lock(self, stage: str, key: str) -> FileLock:
+        """Inter-process lock for one artifact: parallel sweep jobs that need the same upstream stage
+        build it once; the others wait and then read it."""
+        d = self.root / stage
+        d.mkdir(parents=True, exist_ok=True)
+        return FileLock(str(d / f".{key}.lock"))
+
+
 def cached_stage(cache: ArtifactCache, stage: str, key: str, build_fn, meta: Mapping[str, Any] | None = None,
-                 force: bool = False) -> tuple[Artifact, bool]:
-    """Return (artifact, hit). ``build_fn(tmp_dir)`` writes the artifact's files on a miss."""
-    art = None if force else cache.get(stage, key)
-    if art is not None:
-        log.info("cache hit: %s/%s (%s)", stage, key, art.path)
-        return art, True
-    if force and cache.get(stage, key) is not None:
-        shutil.rmtree(cache.path(stage, key))
-    with cache.build(stage, key, meta) as tmp:
-        build_fn(tmp)
-    return cache.get(stage, key), False
+                 force: bool = False, resumable: bool = False) -> tuple[Artifact, bool]:
+    """Return (artifact, hit). ``build_fn(work_dir)`` writes the artifact's files on a miss."""
+    with cache.lock(stage, key):
+        art = None if force else cache.get(stage, key)
+        if art is not None:
+            log.info("cache hit: %s/%s (%s)", stage, key, art.path)
+            return art, True
+        if force and cache.get(stage, key) is not None:
+            shutil.rmtree(cache.path(stage, key))
+        with cache.build(stage, key, meta, resumable=resumable) as tmp:
+            build_fn(tmp)
+        return cache.get(stage, key), False

@@ -19,11 +19,12 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from uvt import stages as S
 from uvt.cache import ArtifactCache, cached_stage, stage_key
 
 log = logging.getLogger(__name__)
 
-STAGE_ORDER = ("mvae", "targets")
+STAGE_ORDER = ("demos", "lam", "codes", "mvae", "targets", "policy")
 
 
 @dataclass
@@ -43,88 +44,66 @@ class Context:
     run_dir: Path
     results: dict[str, StageResult] = field(default_factory=dict)
 
-    def key_of(self, name: str) -> str:
-        return self.results[name].key
+    def path_of(self, name: str) -> Path | None:
+        return self.results[name].path if name in self.results else None
 
-    def path_of(self, name: str) -> Path:
-        return self.results[name].path
-
-
-# --- stage definitions ---------------------------------------------------------------------
-
-def _mvae_pairs(ctx: Context):
-    """The (action chunk, code) pairs the MVAE trains on, and a config-like description of their origin."""
-    from uvt.mvae.data import synthetic_pairs
-
-    m = ctx.cfg.mvae
-    if m.source == "synthetic":
-        s = OmegaConf.to_container(m.synthetic, resolve=True)
-        return synthetic_pairs(seed=int(ctx.cfg.seed), **s)
-    raise ValueError(f"mvae.source={m.source!r} is not available yet in this build; valid: ['synthetic']")
-
-
-def _mvae_config(ctx: Context) -> dict:
-    m = OmegaConf.to_container(ctx.cfg.mvae, resolve=True)
-    m.pop("name", None)
-    return {"mvae": m, "seed": int(ctx.cfg.seed)}
-
-
-def build_mvae(ctx: Context, out: Path) -> dict:
-    from uvt.mvae.artifact import save_artifact, train_mvae
-
-    m = ctx.cfg.mvae
-    pairs = _mvae_pairs(ctx)
-    train, val = pairs.split_by_demo(float(m.val_fraction), int(ctx.cfg.seed))
-    trainer_kwargs = OmegaConf.to_container(ctx.cfg.trainer, resolve=True)
-    module, metrics = train_mvae(
-        train, val, OmegaConf.to_container(m.model, resolve=True), OmegaConf.to_container(m.loss, resolve=True),
-        OmegaConf.to_container(m.optim, resolve=True), batch_size=int(m.batch_size), max_steps=int(m.max_steps),
-        out_dir=out, seed=int(ctx.cfg.seed), trainer_kwargs=trainer_kwargs, val_every=int(m.val_every))
-    save_artifact(out, module, metrics)
-    # Lightning's own checkpoint dir is only needed during training.
-    import shutil
-    shutil.rmtree(out / "checkpoints", ignore_errors=True)
-    return metrics
-
-
-def build_targets(ctx: Context, out: Path) -> dict:
-    import numpy as np
-
-    from uvt.mvae.artifact import load_artifact, precompute_targets
-
-    art = load_artifact(ctx.path_of("mvae"))
-    pairs = _mvae_pairs(ctx)
-    arrays = precompute_targets(art, pairs)
-    tmp = out / "targets.npz"
-    np.savez(tmp, **arrays)
-    return {"targets": int(arrays["valid"].sum()), "masked": int((~arrays["valid"]).sum()),
-            "latent_dim": int(arrays["u"].shape[1])}
+    def codes_file(self) -> Path | None:
+        if self.cfg.mvae.get("codes_file"):
+            return Path(self.cfg.mvae.codes_file)
+        p = self.path_of("codes")
+        return p / "codes.npz" if p else None
 
 
 @dataclass(frozen=True)
 class Stage:
     name: str
     upstream: tuple[str, ...]
-    config: Callable[[Context], Any]
+    config: Callable[[DictConfig], Any]
     build: Callable[[Context, Path], dict]
     version: str = "1"
+    resumable: bool = False     # builder writes kill-safe pieces; a killed build continues
 
 
 STAGES: dict[str, Stage] = {
-    "mvae": Stage("mvae", (), _mvae_config, build_mvae, version="1"),
-    "targets": Stage("targets", ("mvae",), _mvae_config, build_targets, version="1"),
+    "demos": Stage("demos", (), S.demos_config, lambda c, out: S.build_demos(c.cfg, out), resumable=True),
+    "lam": Stage("lam", ("demos",), S.lam_config, lambda c, out: S.build_lam(c.cfg, out, c.path_of("demos"))),
+    "codes": Stage("codes", ("lam",), S.lam_config, lambda c, out: S.build_codes(
+        c.cfg, out, c.path_of("demos"), c.path_of("lam"), c.results["lam"].metrics)),
+    "mvae": Stage("mvae", ("demos", "codes"), S.mvae_config, lambda c, out: S.build_mvae(
+        c.cfg, out, c.path_of("demos"), c.codes_file())),
+    "targets": Stage("targets", ("mvae",), S.mvae_config, lambda c, out: S.build_targets(
+        c.cfg, out, c.path_of("mvae"), c.path_of("demos"), c.codes_file())),
 }
 
 
-def stages_for(run_until: str) -> list[str]:
-    if run_until not in STAGE_ORDER:
-        raise ValueError(f"run_until={run_until!r}; valid stages: {list(STAGE_ORDER)}")
-    return list(STAGE_ORDER[: STAGE_ORDER.index(run_until) + 1])
+def plan(cfg: DictConfig) -> list[str]:
+    """The stages this config needs, in order, up to ``run_until``."""
+    if cfg.run_until not in STAGE_ORDER:
+        raise ValueError(f"run_until={cfg.run_until!r}; valid stages: {list(STAGE_ORDER)}")
+    if cfg.mvae.get("source") == "synthetic":
+        needed = ["mvae", "targets"]
+    else:
+        target = cfg.target.name if "target" in cfg else "uvt"
+        codes = [] if cfg.mvae.get("codes_file") else ["lam", "codes"]
+        needed = {"action": ["demos"], "two_head": ["demos", "lam", "codes"],
+                  "uvt": ["demos", *codes, "mvae", "targets"]}[target] + ["policy"]
+    cut = STAGE_ORDER.index(cfg.run_until)
+    return [s for s in needed if STAGE_ORDER.index(s) <= cut]
+
+
+def _external_demos(ctx: Context) -> StageResult | None:
+    """A user-supplied demos directory (``data.demos_dir``) stands in for the collection stage."""
+    d = ctx.cfg.data.get("demos_dir") if "data" in ctx.cfg else None
+    if not d:
+        return None
+    return StageResult("demos", S.external_demos_key(d), Path(d), True, 0.0, {"external": str(d)})
 
 
 def run_stage(ctx: Context, stage: Stage) -> StageResult:
-    upstream = {u: ctx.key_of(u) for u in stage.upstream}
-    key = stage_key(stage.name, stage.config(ctx), upstream, stage.version)
+    if stage.name == "demos" and (ext := _external_demos(ctx)) is not None:
+        return ext
+    upstream = {u: ctx.results[u].key for u in stage.upstream if u in ctx.results}
+    key = stage_key(stage.name, stage.config(ctx.cfg), upstream, stage.version)
     t0 = time.time()
     built: dict = {}
 
@@ -133,7 +112,8 @@ def run_stage(ctx: Context, stage: Stage) -> StageResult:
         (tmp / "stage_metrics.json").write_text(json.dumps(built, indent=2, default=float))
 
     force = stage.name in set(ctx.cfg.get("force") or [])
-    art, hit = cached_stage(ctx.cache, stage.name, key, build, meta={"upstream": upstream}, force=force)
+    art, hit = cached_stage(ctx.cache, stage.name, key, build, meta={"upstream": upstream}, force=force,
+                            resumable=stage.resumable)
     metrics = built if not hit else json.loads((art.path / "stage_metrics.json").read_text())
     return StageResult(stage.name, key, art.path, hit, time.time() - t0, metrics)
 
@@ -150,8 +130,29 @@ def print_stage_table(results: list[StageResult]) -> None:
     Console().print(table)
 
 
+class _DropTips(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "litlogger" not in record.getMessage()
+
+
+def quiet_lightning() -> None:
+    """One log line per message: Lightning installs its own handler when imported before the root
+    logger is configured; hand its records to the root (Hydra's) handlers instead, minus ads."""
+    import warnings
+
+    for name in ("lightning.pytorch", "lightning.fabric", "lightning"):
+        lg = logging.getLogger(name)
+        lg.handlers.clear()
+        lg.propagate = True
+    for h in logging.getLogger().handlers:
+        h.addFilter(_DropTips())
+    # Lightning 2.6 on torch 2.13 warns about its own pytree use on every fit.
+    warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\).*")
+
+
 def run(cfg: DictConfig) -> dict:
     """Run every stage up to ``cfg.run_until``; return (and write) the run's metrics."""
+    quiet_lightning()
     run_dir = Path(cfg.paths.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     cache = ArtifactCache(cfg.paths.cache_dir)
@@ -159,8 +160,13 @@ def run(cfg: DictConfig) -> dict:
     if removed:
         log.info("removed %d partial artifact(s) left by a killed run", removed)
     ctx = Context(cfg, cache, run_dir)
-    for name in stages_for(cfg.run_until):
-        res = run_stage(ctx, STAGES[name])
+    for name in plan(cfg):
+        if name == "policy":
+            from uvt.policy_stage import run_policy
+
+            res = run_policy(ctx)
+        else:
+            res = run_stage(ctx, STAGES[name])
         ctx.results[name] = res
         log.info("stage %-8s %s %s (%.1fs)", name, res.key, "cache hit" if res.hit else "computed", res.seconds)
     results = list(ctx.results.values())
