@@ -133,8 +133,9 @@ def mvae_config(cfg: DictConfig) -> dict:
     return {"mvae": m, "seed": int(cfg.seed)}
 
 
-def mvae_pairs(cfg: DictConfig, demos_dir: Path | None, codes_file: Path | None, split: str | None):
-    """(action chunk, code) pairs for a split ('train', 'valid', or None for both), joined by (demo, t)."""
+def mvae_pairs(cfg: DictConfig, dm, codes_file: Path | None, split: str | None):
+    """(action chunk, code) pairs for a split ('train', 'valid', or None for both), joined by (demo, t).
+    ``dm``: the image-free DemoDataModule of the demos (None for the synthetic source)."""
     import numpy as np
 
     from uvt.data.artifacts import load_codes
@@ -149,14 +150,15 @@ def mvae_pairs(cfg: DictConfig, demos_dir: Path | None, codes_file: Path | None,
         return train if split == "train" else val
     if m.source != "dataset":
         raise ValueError(f"mvae.source={m.source!r}; valid: ['dataset', 'synthetic']")
-    dm = datamodule(cfg, demos_dir, load_images=False)
-    splits = ["train", "valid"] if split is None else [split]
-    views = [dm.actions_view(s) for s in splits]
+    views = [dm.actions_view(s) for s in (["train", "valid"] if split is None else [split])]
     actions = np.concatenate([v["actions"] for v in views])
     demo = np.concatenate([v["demo"] for v in views])
     t = np.concatenate([v["t"] for v in views])
-    codes = load_codes(codes_file)
-    return join_codes(actions, demo, t, codes, str(codes_file))
+    return join_codes(actions, demo, t, load_codes(codes_file), str(codes_file))
+
+
+def _actions_dm(cfg: DictConfig, demos_dir: Path | None):
+    return None if cfg.mvae.source == "synthetic" else datamodule(cfg, demos_dir, load_images=False)
 
 
 def build_mvae(cfg: DictConfig, out: Path, demos_dir: Path | None, codes_file: Path | None) -> dict:
@@ -165,11 +167,15 @@ def build_mvae(cfg: DictConfig, out: Path, demos_dir: Path | None, codes_file: P
     from uvt.mvae.artifact import save_artifact, train_mvae
 
     m = cfg.mvae
-    train = mvae_pairs(cfg, demos_dir, codes_file, "train")
-    val = mvae_pairs(cfg, demos_dir, codes_file, "valid")
+    dm = _actions_dm(cfg, demos_dir)
+    train = mvae_pairs(cfg, dm, codes_file, "train")
+    val = mvae_pairs(cfg, dm, codes_file, "valid")
+    # The dataset's statistics, so the policy (which inherits the decoder) normalises the same way.
+    stats = None if dm is None else dm.norm_stats["action"]
     module, metrics = train_mvae(train, val, plain(m.model), plain(m.loss), plain(m.optim),
                                  batch_size=int(m.batch_size), max_steps=int(m.max_steps), out_dir=out,
-                                 seed=int(cfg.seed), trainer_kwargs=trainer_kwargs(cfg), val_every=int(m.val_every))
+                                 seed=int(cfg.seed), trainer_kwargs=trainer_kwargs(cfg), val_every=int(m.val_every),
+                                 action_stats=stats)
     save_artifact(out, module, metrics)
     shutil.rmtree(out / "checkpoints", ignore_errors=True)  # Lightning's, only needed while training
     return metrics
@@ -179,7 +185,7 @@ def build_targets(cfg: DictConfig, out: Path, mvae_dir: Path, demos_dir: Path | 
     from uvt.data.artifacts import save_targets
     from uvt.mvae.artifact import load_artifact, precompute_targets
 
-    pairs = mvae_pairs(cfg, demos_dir, codes_file, None)
+    pairs = mvae_pairs(cfg, _actions_dm(cfg, demos_dir), codes_file, None)
     arrays = precompute_targets(load_artifact(mvae_dir), pairs)
     save_targets(out / "targets.npz", arrays["demo"], arrays["t"], arrays["u"], arrays["valid"])
     return {"targets": int(arrays["valid"].sum()), "masked": int((~arrays["valid"]).sum()),

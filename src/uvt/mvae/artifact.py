@@ -46,11 +46,18 @@ class MVAEArtifact:
 
 def train_mvae(train: PairedChunks, val: PairedChunks, model_cfg: dict, loss_cfg: dict, optim_cfg: dict,
                *, batch_size: int, max_steps: int, out_dir: str | Path, seed: int,
-               trainer_kwargs: dict | None = None, val_every: int = 500) -> tuple[MVAEModule, dict]:
-    """Fit the MVAE; keep the checkpoint with the best validation action L1 (as the release does)."""
+               trainer_kwargs: dict | None = None, val_every: int = 500,
+               action_stats: dict | None = None) -> tuple[MVAEModule, dict]:
+    """Fit the MVAE; keep the checkpoint with the best validation action L1 (as the release does).
+
+    ``action_stats`` ({q01, q99}) should be the dataset's own statistics, so that the MVAE decoder and
+    the policy that inherits it normalise actions identically; by default they are computed from
+    the training chunks."""
     out_dir = Path(out_dir)
     L.seed_everything(seed, workers=True, verbose=False)
-    action_stats = {k: v.tolist() for k, v in quantile_stats(train.actions).items()}
+    if action_stats is None:
+        action_stats = {k: v.tolist() for k, v in quantile_stats(train.actions).items()}
+    action_stats = {k: [float(x) for x in v] for k, v in action_stats.items()}
     model_cfg = {**model_cfg, "chunk": int(train.actions.shape[1]), "action_dim": int(train.actions.shape[2]),
                  "num_tokens": train.num_tokens, "codebook_size": train.codebook_size}
     module = MVAEModule(model_cfg, action_stats, loss_cfg, {**optim_cfg, "max_steps": max_steps})

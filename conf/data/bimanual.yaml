@@ -1,0 +1,14 @@
+# Demo data of the bimanual suite (two Panda arms): 14-d actions, proprio robot0_* then robot1_* (18).
+suite: bimanual
+tasks: null                 # null = every task of the suite; or a list of task names
+demos_per_task: 50          # successful demos collected per task
+image_size: 64              # H = W of the recorded camera frames
+cameras: [agentview, robot0_eye_in_hand]   # robosuite camera names; batch view order
+chunk: 8                    # k: action chunk a_{t:t+k}
+frame_gap: 8                # future frame t+gap (LAM input)
+seed: 0
+workers: null               # collection processes; null = one per CPU core
+train_fraction: 0.9         # demos per file in /mask/train (the rest in /mask/valid)
+batch_size: 32
+num_workers: 0              # DataLoader workers (samples are in memory; 0 is fast on CPU)
+key_map: null               # null = robomimic names (arms detected from robot<i>_eef_pos)

@@ -1,0 +1,98 @@
+"""The policy stage: train the VLA on the cached upstream artifacts, inside the run directory.
+
+Unlike the upstream stages it is not content-cached: it is the job itself. It resumes from
+``<run dir>/checkpoints/last.ckpt`` (optimizer, schedule, step and callback state included) when
+``resume`` allows, and leaves ``<run dir>/policy.ckpt``, the final weights that ``uvt.policy.load_policy``
+and the evaluation command read.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from pathlib import Path
+
+import lightning as L
+from omegaconf import DictConfig
+
+from uvt import stages as S
+from uvt.cache import stage_key
+
+log = logging.getLogger(__name__)
+
+FINAL = "policy.ckpt"
+
+
+def policy_config(cfg: DictConfig) -> dict:
+    keys = ("backbone", "head", "target", "policy", "seed")
+    return {k: S.plain(cfg[k]) for k in keys if k in cfg}
+
+
+def build_module(cfg: DictConfig, dm, ctx):
+    """A fresh VLAModule for this config and datamodule."""
+    from uvt.policy.build import build_policy
+
+    target = cfg.target.name
+    mvae_artifact = lam_meta = None
+    if target == "uvt":
+        mvae_artifact = ctx.path_of("mvae")
+    if target == "two_head":
+        codes = json.loads((ctx.path_of("codes") / "stage_metrics.json").read_text())
+        lam_meta = {"num_tokens": codes["num_tokens"], "codebook_size": codes["codebook_size"]}
+    # The tokenizer must know every word the augmentation can produce.
+    instructions = sorted({*dm.instructions, *(p for ps in dm.paraphrases.values() for p in ps)})
+    return build_policy(cfg.backbone, cfg.head, cfg.target, action_stats=dm.norm_stats["action"],
+                        proprio_stats=dm.norm_stats["proprio"], chunk=int(cfg.data.chunk), action_dim=dm.action_dim,
+                        proprio_dim=dm.proprio_dim, num_views=len(cfg.data.cameras),
+                        image_size=int(cfg.data.image_size), instructions=instructions,
+                        mvae_artifact=mvae_artifact, lam_meta=lam_meta,
+                        optim_cfg=S.plain(cfg.policy.get("optim")) or None, seed=int(cfg.seed))
+
+
+def policy_datamodule(cfg: DictConfig, ctx):
+    kw = {}
+    if cfg.target.name == "two_head":
+        kw["codes_file"] = ctx.codes_file()
+    if cfg.target.name == "uvt":
+        kw["targets_file"] = ctx.path_of("targets") / "targets.npz"
+    return S.datamodule(cfg, ctx.path_of("demos"), **kw)
+
+
+def run_policy(ctx):
+    from uvt.pipeline import StageResult
+
+    cfg, run_dir = ctx.cfg, ctx.run_dir
+    key = stage_key("policy", policy_config(cfg), {n: r.key for n, r in ctx.results.items()}, "1")
+    ckpt_dir = run_dir / "checkpoints"
+    last = ckpt_dir / "last.ckpt"
+    resume = cfg.get("resume", "auto")
+    if resume not in ("auto", True, False):
+        raise ValueError(f"resume={resume!r}; valid: auto | true | false")
+    if resume is False and ckpt_dir.exists():
+        shutil.rmtree(ckpt_dir)
+    ckpt_path = str(last) if resume in ("auto", True) and last.is_file() else None
+    if resume is True and ckpt_path is None:
+        raise FileNotFoundError(f"resume=true but there is no {last}; run without resume to start fresh")
+
+    t0 = time.time()
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    dm = policy_datamodule(cfg, ctx)
+    module = build_module(cfg, dm, ctx)
+    p = cfg.policy
+    checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, save_last=True, save_top_k=0,
+                                                     every_n_train_steps=int(p.ckpt_every))
+    kw = S.trainer_kwargs(cfg)
+    trainer = L.Trainer(**kw, max_steps=int(p.max_steps), val_check_interval=int(p.val_every),
+                        check_val_every_n_epoch=None, limit_val_batches=p.get("limit_val_batches"),
+                        callbacks=[checkpoint], default_root_dir=str(run_dir),
+                        logger=L.pytorch.loggers.CSVLogger(str(run_dir), name="logs", version=""),
+                        num_sanity_val_steps=0, enable_model_summary=False)
+    if ckpt_path:
+        log.info("resuming the policy from %s", ckpt_path)
+    trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
+    trainer.save_checkpoint(run_dir / FINAL)
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")}
+    metrics["steps"] = int(trainer.global_step)
+    return StageResult("policy", key, run_dir / FINAL, False, time.time() - t0, metrics)
