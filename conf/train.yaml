@@ -11,3 +11,4 @@ run_name: default          # run dir = ${paths.output_dir}/${run_name}; the same
 seed: 0
 run_until: targets         # last stage to run: mvae | targets (later: demos, lam, codes, policy)
 force: []                  # stage names to recompute even when cached
+num_threads: null          # torch CPU threads (null: torch's default, one per core)

@@ -153,6 +153,10 @@ def quiet_lightning() -> None:
 def run(cfg: DictConfig) -> dict:
     """Run every stage up to ``cfg.run_until``; return (and write) the run's metrics."""
     quiet_lightning()
+    if cfg.get("num_threads"):
+        import torch
+
+        torch.set_num_threads(int(cfg.num_threads))
     run_dir = Path(cfg.paths.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     cache = ArtifactCache(cfg.paths.cache_dir)

@@ -1,0 +1,3 @@
+# Baseline: the head predicts the normalised action chunk (k x d).
+_target_: uvt.policy.targets.ActionTarget
+name: action
