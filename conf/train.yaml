@@ -2,13 +2,26 @@
 # `experiment` is deliberately NOT in the defaults list, so `+experiment=X` appends it.
 defaults:
   - paths: default
+  - data: single_arm
+  - lam: univla_like
   - mvae: release
+  - backbone: tiny_paligemma
+  - head: flow_matching
+  - target: uvt
   - trainer: cpu
   - hydra: default
   - _self_
 
 run_name: default          # run dir = ${paths.output_dir}/${run_name}; the same name resumes
 seed: 0
-run_until: targets         # last stage to run: mvae | targets (later: demos, lam, codes, policy)
+run_until: policy          # last stage to run: demos | lam | codes | mvae | targets | policy
 force: []                  # stage names to recompute even when cached
 num_threads: null          # torch CPU threads (null: torch's default, one per core)
+resume: auto               # auto: continue <run dir>/checkpoints/last.ckpt if present | true: require it | false: start over
+
+policy:
+  max_steps: 3000
+  val_every: 500           # optimiser steps between validation passes
+  ckpt_every: 250          # steps between last.ckpt writes (what a killed run resumes from)
+  limit_val_batches: 20
+  optim: {}                # overrides of the head's optim block (lr, warmup_steps, ...)

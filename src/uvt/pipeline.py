@@ -140,6 +140,8 @@ def quiet_lightning() -> None:
     logger is configured; hand its records to the root (Hydra's) handlers instead, minus ads."""
     import warnings
 
+    import lightning.pytorch  # noqa: F401  (its import installs the handler we remove)
+
     for name in ("lightning.pytorch", "lightning.fabric", "lightning"):
         lg = logging.getLogger(name)
         lg.handlers.clear()

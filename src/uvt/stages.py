@@ -72,7 +72,8 @@ def datamodule(cfg: DictConfig, demos_dir: Path, **kwargs):
     try:
         from uvt.sim.tasks import all_tasks
 
-        paraphrases = {t.name: list(t.paraphrases) for t in all_tasks()}
+        present = {f.stem for f in Path(demos_dir).glob("*.hdf5")}
+        paraphrases = {t.name: list(t.paraphrases) for t in all_tasks() if t.name in present}
     except ImportError:  # user data with no registered tasks
         pass
     kw = {"paraphrases": paraphrases, **kwargs}
