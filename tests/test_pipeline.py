@@ -1,0 +1,68 @@
+"""The smoke chain end to end through train.py: every stage, cache reuse, external codes."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _train(tmp_path, *overrides, run_name="smoke"):
+    env = {**os.environ, "UVT_CACHE": str(tmp_path / "cache"), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    cmd = [sys.executable, str(ROOT / "train.py"), "+experiment=smoke", f"run_name={run_name}",
+           f"paths.output_dir={tmp_path / 'out'}", "trainer.enable_progress_bar=false", "num_threads=1", *overrides]
+    res = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return json.loads((tmp_path / "out" / run_name / "metrics.json").read_text()), res
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("smoke")
+    metrics, _ = _train(tmp)
+    return tmp, metrics
+
+
+def test_smoke_chain_runs_every_stage(smoke):
+    tmp, metrics = smoke
+    assert list(metrics["stages"]) == ["demos", "lam", "codes", "mvae", "targets", "policy"]
+    assert not any(s["hit"] for s in metrics["stages"].values())
+    m = metrics["metrics"]
+    assert m["demos/demos"] == 4 and m["codes/samples"] == m["demos/samples"]
+    # codes past the episode end are masked, and the targets inherit exactly that mask
+    assert 0 < m["codes/valid"] < m["codes/samples"]
+    assert m["targets/targets"] == m["codes/valid"]
+    assert m["policy/steps"] == 8
+
+    from uvt.policy.build import load_policy
+
+    policy = load_policy(tmp / "out" / "smoke" / "policy.ckpt")
+    obs = {"images": np.zeros((2, 2, 3, 32, 32), np.uint8), "proprio": np.zeros((2, 9), np.float32),
+           "instruction": ["lift the cube", "lift the cube"]}
+    import torch
+
+    obs_t = {k: torch.as_tensor(v) if k != "instruction" else v for k, v in obs.items()}
+    assert policy.predict_action(obs_t).shape == (2, 8, 7)
+
+
+def test_second_run_reuses_every_upstream_stage(smoke):
+    tmp, first = smoke
+    again, res = _train(tmp)
+    for name in ("demos", "lam", "codes", "mvae", "targets"):
+        assert again["stages"][name]["hit"], name
+        assert again["stages"][name]["key"] == first["stages"][name]["key"]
+    assert res.stdout.count("cache hit") + res.stderr.count("cache hit") >= 5
+
+
+def test_external_codes_file_replaces_the_lam_stages(smoke):
+    tmp, first = smoke
+    codes = Path(first["stages"]["codes"]["path"]) / "codes.npz"
+    metrics, _ = _train(tmp, f"mvae.codes_file={codes}", "run_until=targets", run_name="ext_codes")
+    assert list(metrics["stages"]) == ["demos", "mvae", "targets"]
+    assert metrics["stages"]["demos"]["hit"]
+    assert metrics["metrics"]["targets/targets"] == first["metrics"]["targets/targets"]
