@@ -1,0 +1,3 @@
+# Unperturbed evaluation.
+_target_: uvt.sim.perturb.NoPerturbation
+strength: 0.0
