@@ -8,6 +8,7 @@ defaults:
   - backbone: tiny_paligemma
   - head: flow_matching
   - target: uvt
+  - eval: standard
   - trainer: cpu
   - hydra: default
   - _self_
@@ -25,3 +26,9 @@ policy:
   ckpt_every: 250          # steps between last.ckpt writes (what a killed run resumes from)
   limit_val_batches: 20
   optim: {}                # overrides of the head's optim block (lr, warmup_steps, ...)
+
+eval:                      # evaluation scenes match the collected data
+  env_seed: ${data.seed}
+  suite: ${data.suite}
+  tasks: ${data.tasks}
+  cameras: ${data.cameras}

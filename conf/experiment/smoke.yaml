@@ -4,6 +4,7 @@ defaults:
   - override /backbone: tiny_paligemma
   - override /head: flow_matching
   - override /target: uvt
+  - override /eval: smoke
 run_name: smoke
 data:
   tasks: [Lift]

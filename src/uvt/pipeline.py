@@ -184,6 +184,10 @@ def run(cfg: DictConfig) -> dict:
                    for r in results},
         "metrics": {f"{r.name}/{k}": v for r in results for k, v in r.metrics.items()},
     }
+    table = summary["metrics"].get("policy/eval_table")
+    if table and Path(table).is_file():
+        print(f"\nevaluation ({table}):\n" + Path(table).read_text())
+    print(f"outputs: {run_dir}")
     tmp = run_dir / f".metrics.json.{os.getpid()}"
     tmp.write_text(json.dumps(summary, indent=2, default=float))
     os.replace(tmp, run_dir / "metrics.json")

@@ -70,8 +70,17 @@ def run_policy(ctx):
     resume = cfg.get("resume", "auto")
     if resume not in ("auto", True, False):
         raise ValueError(f"resume={resume!r}; valid: auto | true | false")
-    if resume is False and ckpt_dir.exists():
+    key_file = ckpt_dir / "policy_key"
+    stale = key_file.is_file() and key_file.read_text().strip() != key
+    if stale and resume is True:
+        raise ValueError(f"resume=true but {ckpt_dir} belongs to another policy config (key "
+                         f"{key_file.read_text().strip()} != {key}); use another run_name or resume=auto")
+    if (resume is False or stale) and ckpt_dir.exists():
+        if stale:
+            log.warning("%s holds checkpoints of another config: starting the policy over", ckpt_dir)
         shutil.rmtree(ckpt_dir)
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    key_file.write_text(key)
     ckpt_path = str(last) if resume in ("auto", True) and last.is_file() else None
     if resume is True and ckpt_path is None:
         raise FileNotFoundError(f"resume=true but there is no {last}; run without resume to start fresh")
@@ -83,16 +92,23 @@ def run_policy(ctx):
     p = cfg.policy
     checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, save_last=True, save_top_k=0,
                                                      every_n_train_steps=int(p.ckpt_every))
+    from uvt.eval.callback import RolloutEvalCallback
+
+    rollout = RolloutEvalCallback.from_config(S.plain(cfg.get("eval")), output_dir=run_dir / "eval")
     kw = S.trainer_kwargs(cfg)
     trainer = L.Trainer(**kw, max_steps=int(p.max_steps), val_check_interval=int(p.val_every),
                         check_val_every_n_epoch=None, limit_val_batches=p.get("limit_val_batches"),
-                        callbacks=[checkpoint], default_root_dir=str(run_dir),
+                        callbacks=[checkpoint, *([rollout] if rollout else [])], default_root_dir=str(run_dir),
                         logger=L.pytorch.loggers.CSVLogger(str(run_dir), name="logs", version=""),
                         num_sanity_val_steps=0, enable_model_summary=False)
     if ckpt_path:
         log.info("resuming the policy from %s", ckpt_path)
     trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
     trainer.save_checkpoint(run_dir / FINAL)
-    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")}
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(("val/", "eval/"))}
     metrics["steps"] = int(trainer.global_step)
+    if rollout is not None and rollout.last_eval_step is not None:
+        metrics["eval_history"] = {str(k): v for k, v in sorted(rollout.history.items())}
+        table = run_dir / "eval" / f"results_{rollout.last_eval_step}.md"
+        metrics["eval_table"] = str(table)
     return StageResult("policy", key, run_dir / FINAL, False, time.time() - t0, metrics)

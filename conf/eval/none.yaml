@@ -1,0 +1,2 @@
+# No rollout evaluation (the callback is not added).
+enabled: false

@@ -1,0 +1,29 @@
+"""Standalone rollout evaluation of a saved checkpoint (Hydra):
+
+    python eval.py ckpt_path=outputs/<run>/policy.ckpt eval=standard|perturbed|smoke [eval.trials_per_task=...]
+
+Loads the policy with ``uvt.policy.build.load_policy`` and writes the results table (Markdown + CSV)
+and the videos under ``output_dir``. See docs/evaluation.md.
+"""
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="eval_main")
+def main(cfg: DictConfig) -> None:
+    import logging
+
+    from uvt.eval.runner import evaluate_checkpoint
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    eval_cfg = OmegaConf.to_container(cfg.eval, resolve=True)
+    if not eval_cfg.get("enabled", True):
+        raise SystemExit("eval=none disables evaluation; pick eval=standard, perturbed or smoke")
+    res = evaluate_checkpoint(cfg.ckpt_path, eval_cfg, cfg.output_dir, device=cfg.device)
+    print(res.to_markdown(), end="")
+    print(f"results written to {cfg.output_dir}")
+
+
+if __name__ == "__main__":
+    main()

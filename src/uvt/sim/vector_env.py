@@ -1,0 +1,421 @@
+"""Parallel robosuite workers: one subprocess per slot, each owning the envs it needs.
+
+The parent sends requests over a pipe and never touches MuJoCo; a worker builds its envs with
+``uvt.sim.env.make_env`` exactly as collection does (same image size, cameras, controller and
+construction seed), one per task, lazily, and keeps them. Requests:
+
+* ``("prepare", task)``: build the task's env now (so start-up is not charged to the first episode);
+* ``("reset", EpisodeRequest)``: start an episode; replies with the first observation;
+* ``("step", actions (n, d))``: execute up to ``n`` actions (fewer if the episode ends); replies with
+  the last observation, or with the result once the episode is over;
+* ``("episode", EpisodeRequest)``: run a whole episode with a policy built inside the worker (a
+  scripted expert needs the live env), replies with the result.
+
+A worker that dies (killed, segfault) or raises is reported as a ``crash``; one that does not answer
+before its deadline is killed and reported as a ``timeout``; either way the slot is restarted with a
+fresh process and the caller goes on. ``num_workers=0`` runs one slot in-process (no pickling, no
+crash isolation) for debugging.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import multiprocessing.connection as mpc
+import os
+import time
+import traceback
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from uvt.sim.env import DEFAULT_CAMERAS
+from uvt.sim.runner import _unstable, batch_obs, expert_rng
+
+VIDEO_CAMERA = "agentview"
+# Dropped object: a free body raised this far above its start height, that ends the episode within
+# DROP_END_M of (or below) the start height, without success (picked up, then let go or lost).
+DROP_LIFT_M = 0.03
+DROP_END_M = 0.01
+
+
+class Reply(NamedTuple):
+    status: str        # ok | error | crash | timeout
+    payload: Any       # the worker's answer (ok), its traceback (error) or a message (crash, timeout)
+    elapsed_s: float   # time from sending the request to receiving the reply
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """How every worker builds its envs (``make_env`` arguments other than the task)."""
+
+    image_size: int = 64
+    cameras: tuple[str, ...] = DEFAULT_CAMERAS
+    controller: str = "OSC_POSE"
+    env_seed: int = 0          # construction seed: collection uses data.seed, so the models match
+    fast_render: bool = True
+
+
+@dataclass
+class EpisodeRequest:
+    task: str
+    seed: int
+    max_steps: int
+    perturbation: str = "none"           # name: one perturbation object per name per worker
+    perturbation_cfg: Any = None         # uvt.sim.perturb.build_perturbation config; None = unperturbed
+    video: bool = False                  # return the agentview frames with the result
+    local_policy: Any = None             # "expert" or a picklable factory(env, seed) -> policy ("episode")
+    execute_steps: int | None = None     # chunk steps per query of a local policy (None: whole chunk)
+
+
+def fit_actions(actions: np.ndarray, action_dim: int, task: str) -> np.ndarray:
+    """(n, d) actions for an env taking ``action_dim``: wider ones (a policy trained on a padded
+    multi-task dataset) are sliced, narrower ones are an error."""
+    a = np.asarray(actions)
+    if a.ndim != 2 or a.shape[0] < 1:
+        raise ValueError(f"task {task!r}: expected actions (n, d) with n >= 1, got shape {a.shape}")
+    if a.shape[1] < action_dim:
+        raise ValueError(f"task {task!r} takes {action_dim}-d actions but the policy predicts {a.shape[1]}-d ones")
+    return a[:, :action_dim]
+
+
+class _Episode:
+    """Worker-side state of the running episode."""
+
+    def __init__(self, env, req: EpisodeRequest, obs: dict):
+        self.env, self.req = env, req
+        self.steps, self.success, self.half, self.reason, self.done = 0, False, False, "timeout", False
+        m = env.raw.sim.model._model
+        free = [j for j in range(m.njnt) if m.jnt_type[j] == 0]   # mjJNT_FREE
+        self._z_adr = np.array([m.jnt_qposadr[j] + 2 for j in free], dtype=int)
+        self._z0 = self._z()
+        self._zmax = self._z0.copy()
+        cams = list(env.cameras)
+        self._cam = cams.index(VIDEO_CAMERA) if VIDEO_CAMERA in cams else 0
+        self.frames: list[np.ndarray] | None = [] if req.video and cams else None
+        self.obs = obs
+        self._record(obs)
+
+    def _z(self) -> np.ndarray:
+        return np.array(self.env.raw.sim.data.qpos[self._z_adr], dtype=np.float64)
+
+    def _record(self, obs: dict) -> None:
+        if self.frames is not None:
+            self.frames.append(np.ascontiguousarray(obs["images"][self._cam].transpose(1, 2, 0)))
+
+    def dropped(self) -> bool:
+        z = self._z()
+        lifted = self._zmax - self._z0 >= DROP_LIFT_M
+        return bool(np.any(lifted & (z - self._z0 <= DROP_END_M)))
+
+    def execute(self, actions: np.ndarray) -> None:
+        env = self.env
+        for a in fit_actions(actions, env.action_dim, env.task.name):
+            if not np.all(np.isfinite(a)):
+                self.reason, self.done = "nonfinite_action", True
+                return
+            obs, _, _, _ = env.step(a)
+            self.steps += 1
+            self.obs = obs
+            self._record(obs)
+            if _unstable(env.raw.sim):
+                self.reason, self.done = "sim_instability", True
+                return
+            self._zmax = np.maximum(self._zmax, self._z())
+            self.half = self.half or env.check_half_success()
+            if env.check_success():
+                self.success, self.reason, self.done = True, "success", True
+                return
+            if self.steps >= self.req.max_steps:
+                self.reason, self.done = ("dropped_object" if self.dropped() else "timeout"), True
+                return
+
+    def reply(self) -> dict:
+        out = {"steps": self.steps, "done": self.done, "instruction": self.env.instruction}
+        if self.done:
+            out["result"] = {"success": self.success, "half_success": bool(self.half), "steps": self.steps,
+                             "reason": self.reason, "instruction": self.env.instruction}
+            out["frames"] = None if self.frames is None else np.stack(self.frames)
+        else:
+            out["obs"] = {"images": self.obs["images"], "proprio": self.obs["proprio"]}
+        return out
+
+
+def _local_policy(spec: Any, env, seed: int):
+    if spec == "expert":
+        return env.task.make_expert(env, expert_rng(seed))   # the expert's stream, as in collection
+    if callable(spec):
+        return spec(env, seed)
+    raise ValueError(f"local policy must be 'expert' or a factory(env, seed), got {spec!r}")
+
+
+class WorkerCore:
+    """What a worker does with a request; runs in the subprocess (or in-process for ``num_workers=0``)."""
+
+    def __init__(self, spec: EnvSpec):
+        self.spec = spec
+        self.envs: dict[str, Any] = {}
+        self.perturbations: dict[str, Any] = {}
+        self.episode: _Episode | None = None
+
+    def env(self, task: str):
+        if task not in self.envs:
+            from uvt.sim.env import make_env
+
+            s = self.spec
+            self.envs[task] = make_env(task, image_size=s.image_size, cameras=s.cameras, render=True,
+                                       seed=s.env_seed, controller=s.controller, fast_render=s.fast_render)
+        return self.envs[task]
+
+    def _set_perturbation(self, env, name: str, cfg: Any) -> None:
+        new = None
+        if cfg is not None:
+            if name not in self.perturbations:
+                from uvt.sim.perturb import build_perturbation
+
+                self.perturbations[name] = build_perturbation(cfg)
+            new = self.perturbations[name]
+        old = env.perturbation
+        if old is not new:
+            if old is not None and hasattr(old, "restore"):
+                old.restore(env)   # model edits survive reset (hard_reset=False): undo before switching
+            env.perturbation = new
+
+    def handle(self, cmd: str, payload: Any) -> Any:
+        if cmd == "prepare":
+            self.env(payload)
+            return {"pid": os.getpid()}
+        if cmd == "reset":
+            return self.reset(payload).reply()
+        if cmd == "step":
+            if self.episode is None or self.episode.done:
+                raise RuntimeError("step without a running episode (send reset first)")
+            self.episode.execute(payload)
+            return self.episode.reply()
+        if cmd == "episode":
+            return self.run_episode(payload)
+        if cmd == "sleep":   # diagnostics and tests of the hang timeout
+            time.sleep(float(payload))
+            return {}
+        raise ValueError(f"unknown worker command {cmd!r}")
+
+    def reset(self, req: EpisodeRequest) -> _Episode:
+        env = self.env(req.task)
+        self._set_perturbation(env, req.perturbation, req.perturbation_cfg)
+        obs = env.reset(seed=int(req.seed))
+        self.episode = _Episode(env, req, obs)
+        return self.episode
+
+    def run_episode(self, req: EpisodeRequest) -> dict:
+        ep = self.reset(req)
+        policy = _local_policy(req.local_policy, ep.env, int(req.seed))
+        policy.reset()
+        while not ep.done:
+            chunk = np.asarray(policy.predict_action(batch_obs(ep.obs, ep.env.instruction)))
+            if chunk.ndim != 3 or chunk.shape[0] != 1:
+                raise ValueError(f"local policy must return (1, k, d) chunks, got {chunk.shape}")
+            n = chunk.shape[1] if req.execute_steps is None else min(int(req.execute_steps), chunk.shape[1])
+            ep.execute(chunk[0, :n])
+        return ep.reply()
+
+    def close(self) -> None:
+        for env in self.envs.values():
+            try:
+                env.close()
+            except Exception:  # noqa: BLE001 - closing a broken env must not hide the real error
+                pass
+        self.envs.clear()
+
+
+def _worker_main(conn, spec: EnvSpec) -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    core = WorkerCore(spec)
+    try:
+        while True:
+            try:
+                cmd, payload = conn.recv()
+            except (EOFError, OSError):
+                break   # the parent went away
+            if cmd == "close":
+                break
+            try:
+                reply = ("ok", core.handle(cmd, payload))
+            except Exception:  # noqa: BLE001 - every failure goes back to the parent, with its traceback
+                reply = ("error", traceback.format_exc())
+            conn.send(reply)
+    finally:
+        core.close()
+
+
+class _ProcessSlot:
+    def __init__(self, ctx, spec: EnvSpec, index: int):
+        self.ctx, self.spec, self.index = ctx, spec, index
+        self.proc = self.conn = None
+        self.restarts = 0
+        self.start()
+
+    def start(self) -> None:
+        parent, child = self.ctx.Pipe()
+        self.proc = self.ctx.Process(target=_worker_main, args=(child, self.spec), daemon=True,
+                                     name=f"uvt-env-worker-{self.index}")
+        self.proc.start()
+        child.close()   # so the parent sees EOF when the worker dies
+        self.conn = parent
+
+    def send(self, cmd: str, payload: Any) -> None:
+        self.conn.send((cmd, payload))
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.is_alive():
+            self.proc.kill()
+        if self.proc is not None:
+            self.proc.join(timeout=10)
+        if self.conn is not None:
+            self.conn.close()
+
+    def restart(self) -> None:
+        self.kill()
+        self.restarts += 1
+        self.start()
+
+    def close(self) -> None:
+        try:
+            self.conn.send(("close", None))
+            self.proc.join(timeout=10)
+        except (OSError, ValueError, BrokenPipeError):
+            pass
+        self.kill()
+
+
+class _InlineSlot:
+    """One in-process 'worker': requests run synchronously on ``send``."""
+
+    def __init__(self, spec: EnvSpec):
+        self.core = WorkerCore(spec)
+        self.restarts = 0
+        self.proc = None
+        self._reply = None
+
+    def send(self, cmd: str, payload: Any) -> None:
+        try:
+            self._reply = ("ok", self.core.handle(cmd, payload))
+        except Exception:  # noqa: BLE001 - reported like a worker's error
+            self._reply = ("error", traceback.format_exc())
+
+    def take(self):
+        r, self._reply = self._reply, None
+        return r
+
+    def restart(self) -> None:
+        self.core.close()
+        self.core = WorkerCore(self.core.spec)
+        self.restarts += 1
+
+    def close(self) -> None:
+        self.core.close()
+
+
+class VectorEnv:
+    """``num_workers`` env worker slots (0: one in-process slot). See the module docstring.
+
+    ``submit(i, cmd, payload)`` sends a request to slot ``i``; ``wait(slots, deadlines)`` collects
+    replies as ``{slot: Reply}`` with status ``ok``, ``error`` (the worker raised; payload is the
+    traceback), ``crash`` (it died) or ``timeout`` (no reply by its deadline; it was killed).
+    After ``error``/``crash``/``timeout`` the slot has been restarted and takes new requests.
+    """
+
+    def __init__(self, num_workers: int, spec: EnvSpec = EnvSpec(), start_method: str = "spawn"):
+        if num_workers < 0:
+            raise ValueError(f"num_workers must be >= 0 (0 = in-process), got {num_workers}")
+        self.spec = spec
+        self.inline = num_workers == 0
+        if self.inline:
+            self.slots: list = [_InlineSlot(spec)]
+        else:
+            ctx = mp.get_context(start_method)
+            self.slots = [_ProcessSlot(ctx, spec, i) for i in range(num_workers)]
+        self._busy: dict[int, float] = {}   # slot -> time its request was sent
+
+    def __len__(self) -> int:
+        return len(self.slots)
+
+    def pid(self, i: int) -> int | None:
+        p = self.slots[i].proc
+        return None if p is None else p.pid
+
+    def restarts(self) -> int:
+        return sum(s.restarts for s in self.slots)
+
+    def submit(self, i: int, cmd: str, payload: Any = None) -> None:
+        if i in self._busy:
+            raise RuntimeError(f"worker {i} already has a request in flight")
+        self._busy[i] = time.monotonic()
+        try:
+            self.slots[i].send(cmd, payload)
+        except (BrokenPipeError, OSError, EOFError):
+            pass   # died before we could send: wait() reports the crash
+        except Exception as e:  # pickling the payload failed: the caller's bug, not the worker's
+            del self._busy[i]
+            raise TypeError(f"cannot send {cmd!r} to a worker process (payload must pickle): {e}") from e
+
+    def wait(self, slots: Sequence[int], deadlines: dict[int, float] | None = None,
+             return_when: str = "all") -> dict[int, Reply]:
+        """Replies of ``slots`` (each must have a request in flight). ``deadlines``: absolute
+        ``time.monotonic()`` per slot (default: none). ``return_when``: ``"all"`` waits for every slot,
+        ``"any"`` returns once at least one has answered."""
+        if return_when not in ("all", "any"):
+            raise ValueError(f"return_when must be 'all' or 'any', got {return_when!r}")
+        pending = set(slots)
+        missing = pending - set(self._busy)
+        if missing:
+            raise RuntimeError(f"wait on workers {sorted(missing)} with no request in flight")
+        deadlines = deadlines or {}
+        out: dict[int, Reply] = {}
+        if self.inline:
+            for i in pending:
+                out[i] = self._finish(i, self.slots[i].take())
+            return out
+        while pending and not (return_when == "any" and out):
+            now = time.monotonic()
+            for i in sorted(pending):
+                if deadlines.get(i, float("inf")) <= now:
+                    pending.discard(i)
+                    out[i] = self._finish(i, ("timeout", f"worker {i} (pid {self.pid(i)}) gave no reply within "
+                                                         f"its deadline; killed"))
+            if not pending:
+                break
+            conns = {self.slots[i].conn: i for i in pending}
+            timeout = min(deadlines.get(i, float("inf")) for i in pending) - now
+            ready = mpc.wait(list(conns), timeout=None if timeout == float("inf") else max(0.0, timeout))
+            for c in ready:
+                i = conns[c]
+                pending.discard(i)
+                try:
+                    msg = c.recv()
+                except (EOFError, OSError):
+                    proc = self.slots[i].proc
+                    proc.join(timeout=5)
+                    msg = ("crash", f"worker {i} (pid {proc.pid}) died (exit code {proc.exitcode})")
+                out[i] = self._finish(i, msg)
+        return out
+
+    def _finish(self, i: int, msg: tuple[str, Any]) -> Reply:
+        sent = self._busy.pop(i)
+        status, payload = msg
+        if status != "ok":
+            self.slots[i].restart()   # a fresh process (and fresh envs) for the next request
+        return Reply(status, payload, time.monotonic() - sent)
+
+    def close(self) -> None:
+        for s in self.slots:
+            s.close()
+        self._busy.clear()
+
+    def __enter__(self) -> VectorEnv:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
