@@ -38,6 +38,12 @@ def test_smoke_chain_runs_every_stage(smoke):
     assert 0 < m["codes/valid"] < m["codes/samples"]
     assert m["targets/targets"] == m["codes/valid"]
     assert m["policy/steps"] == 8
+    # the rollout evaluation ran at the end of training and left its table
+    assert 0.0 <= m["policy/eval/single_arm/Lift/success"] <= 1.0
+    assert m["policy/eval/single_arm/success_ci_low"] <= m["policy/eval/single_arm/success_ci_high"]
+    assert list(m["policy/eval_history"]) == ["8"]
+    table = Path(m["policy/eval_table"]).read_text()
+    assert "| none | single_arm | Lift | 2 |" in table
 
     from uvt.policy.build import load_policy
 
@@ -52,7 +58,7 @@ def test_smoke_chain_runs_every_stage(smoke):
 
 def test_second_run_reuses_every_upstream_stage(smoke):
     tmp, first = smoke
-    again, res = _train(tmp)
+    again, res = _train(tmp, "resume=false", "eval=none")
     for name in ("demos", "lam", "codes", "mvae", "targets"):
         assert again["stages"][name]["hit"], name
         assert again["stages"][name]["key"] == first["stages"][name]["key"]
