@@ -26,11 +26,6 @@ def rot_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def quat_xyzw_to_mat(q) -> np.ndarray:
-    """robosuite quaternions are (x, y, z, w)."""
-    return Rotation.from_quat(np.asarray(q, dtype=np.float64)).as_matrix()
-
-
 def yaw_of(rot: np.ndarray) -> float:
     """Heading of a body's x axis in the world xy plane."""
     return float(np.arctan2(rot[1, 0], rot[0, 0]))

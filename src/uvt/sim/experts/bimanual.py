@@ -2,7 +2,8 @@
 
 Each expert reads privileged sim state (object poses, end-effector poses) and walks both arms through
 a short list of phases. A phase gives a goal pose (and gripper command) per arm; the expert turns the
-pose error into an OSC_POSE delta action with a proportional law. Demos vary from episode to episode
+pose error into an OSC_POSE delta action (proportional law plus a small clamped integral on position,
+which OSC needs to settle on the goal). Demos vary from episode to episode
 through randomised waypoint offsets, randomised gains and Gaussian action noise, all drawn from the
 ``rng`` the expert is built with, so the same seed replays the same episode.
 
@@ -78,19 +79,17 @@ class BimanualPhaseExpert(Expert):
         return self._phases[min(self.phase, len(self._phases) - 1)].name
 
     def act(self) -> np.ndarray:
-        while self.phase < len(self._phases) - 1:
+        while True:
             ph = self._phases[self.phase]
             if ph.track:
                 self._goals = ph.goals()
-            if not (self.phase_t >= ph.max_steps or (self.phase_t >= ph.min_steps and self._reached(ph))):
+            done = self.phase_t >= ph.max_steps or (self.phase_t >= ph.min_steps and self._reached(ph))
+            if not done or self.phase == len(self._phases) - 1:
                 break
             self.advance()
             self._goals = self._phases[self.phase].goals()
             self._integral[:] = 0.0
-        if self._phases[self.phase].track:
-            self._goals = self._phases[self.phase].goals()
-        cap = self._phases[self.phase].max_step
-        arms = [self._move(i, g, cap) for i, g in enumerate(self._goals)]
+        arms = [self._move(i, g, ph.max_step) for i, g in enumerate(self._goals)]
         return self.compose(arms, [g.grip for g in self._goals])
 
     def _move(self, i: int, goal: ArmGoal, cap: float) -> np.ndarray:
@@ -129,7 +128,6 @@ class TwoArmLiftExpert(BimanualPhaseExpert):
         h0 = np.array(env._handle0_xpos)
         h1 = np.array(env._handle1_xpos)
         handles = [h0, h1] if h0[1] <= h1[1] else [h1, h0]   # robot0 sits at -y, takes the -y handle
-        # Fingers must close across the handle bar, i.e. along the pot's handle-to-handle axis.
         across = handles[1] - handles[0]
         # top_down(0) closes the fingers along world y; turn them onto the handle-to-handle axis so
         # they close across each handle bar.
@@ -156,8 +154,8 @@ class TwoArmLiftExpert(BimanualPhaseExpert):
 # it so the handle points at the left arm (robot1), which grasps the free half; then robot0 lets go.
 # ------------------------------------------------------------------------------------------------
 HEAD_MARGIN = (0.032, 0.042)       # m, grasp-point distance from the handle's head end
-HANDOVER_TILT = (0.35, 0.6)        # rad, robot1's lean about its finger-closing axis
 FREE_END_MARGIN = (0.012, 0.02)    # m, from the bare end
+HANDOVER_TILT = (0.35, 0.6)        # rad, robot1's lean about its finger-closing axis
 
 
 class TwoArmHandoverExpert(BimanualPhaseExpert):
@@ -193,7 +191,8 @@ class TwoArmHandoverExpert(BimanualPhaseExpert):
         # Hand the hammer over midway between the bases (y = 0 between the two grasps), close to the
         # bases in x: both arms reach about 0.6 m sideways there.
         sep = abs(s1 - s0)
-        meet = np.array([self.rng.uniform(-0.2, -0.1), -sep / 2 + self.rng.uniform(-0.03, 0.03), self.rng.uniform(1.0, 1.08)])
+        meet = np.array([self.rng.uniform(-0.2, -0.1), -sep / 2 + self.rng.uniform(-0.03, 0.03),
+                         self.rng.uniform(1.0, 1.08)])
         lift0 = grasp0 + np.array([0.0, 0.0, self.rng.uniform(0.12, 0.18)])
 
         rot1 = self.top_down(-np.pi / 2)
@@ -217,11 +216,15 @@ class TwoArmHandoverExpert(BimanualPhaseExpert):
         p0 = lambda pos, rot, g: ArmGoal(np.asarray(pos, dtype=float), rot, g)  # noqa: E731
         away0 = meet + np.array([0.0, -0.12, 0.10])
         return [
-            Phase("approach", lambda: [p0(grasp0 + [0, 0, hover], rot0_grasp, OPEN), hold1()], max_steps=80, pos_tol=0.006),
-            Phase("descend", lambda: [p0(grasp0 + [0, 0, depth], rot0_grasp, OPEN), hold1()], max_steps=60, pos_tol=0.006),
-            Phase("grasp", lambda: [p0(grasp0 + [0, 0, depth], rot0_grasp, CLOSE), hold1()], min_steps=15, max_steps=15),
+            Phase("approach", lambda: [p0(grasp0 + [0, 0, hover], rot0_grasp, OPEN), hold1()],
+                  max_steps=80, pos_tol=0.006),
+            Phase("descend", lambda: [p0(grasp0 + [0, 0, depth], rot0_grasp, OPEN), hold1()],
+                  max_steps=60, pos_tol=0.006),
+            Phase("grasp", lambda: [p0(grasp0 + [0, 0, depth], rot0_grasp, CLOSE), hold1()],
+                  min_steps=15, max_steps=15),
             Phase("lift", lambda: [p0(lift0, rot0_grasp, CLOSE), hold1()], max_steps=60, pos_tol=0.02),
-            Phase("present", lambda: [p0(meet, rot0_hand, CLOSE), hold1()], max_steps=120, pos_tol=0.01, rot_tol=0.05),
+            Phase("present", lambda: [p0(meet, rot0_hand, CLOSE), hold1()],
+                  max_steps=120, pos_tol=0.01, rot_tol=0.05),
             Phase("reach", lambda: [p0(meet, rot0_hand, CLOSE), robot1_goal(hover, OPEN)],
                   max_steps=120, pos_tol=0.015, track=True),
             Phase("take", lambda: [p0(meet, rot0_hand, CLOSE), robot1_goal(0.0, OPEN)],
@@ -248,7 +251,8 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if sin < 1e-9:
         if cos > 0:
             return np.eye(3)
-        raise ValueError("antiparallel vectors: rotation axis undefined")
+        normal = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return Rotation.from_rotvec(normal / np.linalg.norm(normal) * np.pi).as_matrix()   # half turn
     return Rotation.from_rotvec(axis / sin * np.arctan2(sin, cos)).as_matrix()
 
 
@@ -259,6 +263,8 @@ def _rot_x(angle: float) -> np.ndarray:
 
 # The plate's hole is centred at (0.11, 0, 0) in the plate body frame (robosuite's plate-with-hole.xml).
 HOLE_CENTRE_IN_PLATE = np.array([0.11, 0.0, 0.0])
+PLATE_TILT = (0.25, 0.6)                                          # rad
+HOLE_MEETING_BOX = ((-0.16, -0.06), (0.03, 0.12), (1.0, 1.1))     # m, world x, y, z ranges of the hole centre
 
 
 class TwoArmPegInHoleExpert(BimanualPhaseExpert):
@@ -284,10 +290,11 @@ class TwoArmPegInHoleExpert(BimanualPhaseExpert):
         # oriented from robot0's side into the plate.
         sign = np.sign(normal @ (hole - peg_pos))
 
-        # robot1: bring the hole towards the middle and tilt the plate part of the way (about world x).
-        tilt = self.rng.uniform(0.25, 0.6) * -np.sign(sign * normal[1])
+        # robot1: bring the hole towards the middle and tilt the plate about world x, turning its
+        # normal down towards the peg (which starts pointing down), so each wrist turns part of the way.
+        tilt = self.rng.uniform(*PLATE_TILT) * -np.sign(sign * normal[1])
         rot1 = _rot_x(tilt) @ r1
-        hole_goal = np.array([self.rng.uniform(-0.16, -0.06), self.rng.uniform(0.03, 0.12), self.rng.uniform(1.0, 1.1)])
+        hole_goal = np.array([self.rng.uniform(*r) for r in HOLE_MEETING_BOX])
         eef1_goal = hole_goal - rot1 @ hole_in_eef
         standoff = self.rng.uniform(0.22, 0.28)   # peg centre before the plate: t > 0.14, not inserted yet
         retreat = self.rng.uniform(0.08, 0.12)
