@@ -1,5 +1,6 @@
 # Demo data of the bimanual suite (two Panda arms): 14-d actions, proprio robot0_* then robot1_* (18).
 suite: bimanual
+demos_dir: null             # a directory of your own HDF5 demos: replaces collection (docs/data.md)
 tasks: null                 # null = every task of the suite; or a list of task names
 demos_per_task: 50          # successful demos collected per task
 image_size: 64              # H = W of the recorded camera frames

@@ -1,5 +1,6 @@
 # Demo data of the single-arm suite: collection (uvt.sim) and training samples (uvt.data.DemoDataModule).
 suite: single_arm
+demos_dir: null             # a directory of your own HDF5 demos: replaces collection (docs/data.md)
 tasks: null                 # null = every task of the suite; or a list of task names
 demos_per_task: 50          # successful demos collected per task
 image_size: 64              # H = W of the recorded camera frames
