@@ -26,6 +26,7 @@ policy:
   ckpt_every: 250          # steps between last.ckpt writes (what a killed run resumes from)
   limit_val_batches: 20
   optim: {}                # overrides of the head's optim block (lr, warmup_steps, ...)
+  ema_decay: null          # e.g. 0.999: evaluate and save an EMA of the weights (Lightning's EMAWeightAveraging)
 
 eval:                      # evaluation scenes match the collected data
   env_seed: ${data.seed}

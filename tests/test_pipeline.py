@@ -72,3 +72,25 @@ def test_external_codes_file_replaces_the_lam_stages(smoke):
     assert list(metrics["stages"]) == ["demos", "mvae", "targets"]
     assert metrics["stages"]["demos"]["hit"]
     assert metrics["metrics"]["targets/targets"] == first["metrics"]["targets/targets"]
+
+
+def test_ema_option_trains_and_saves(smoke):
+    tmp, _ = smoke
+    metrics, _ = _train(tmp, "policy.ema_decay=0.9", "eval=none", "resume=false", run_name="ema")
+    assert metrics["metrics"]["policy/steps"] == 8
+    from uvt.policy.build import load_policy
+
+    load_policy(tmp / "out" / "ema" / "policy.ckpt")
+
+
+@pytest.mark.parametrize("notebook", ["tsne.ipynb", "smoothness.ipynb"])
+def test_notebooks_execute_against_the_smoke_run(smoke, notebook, monkeypatch):
+    import nbformat
+    from nbclient import NotebookClient
+
+    tmp, _ = smoke
+    monkeypatch.setenv("UVT_RUN_DIR", str(tmp / "out" / "smoke"))
+    nb = nbformat.read(ROOT / "notebooks" / notebook, as_version=4)
+    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}).execute()
+    assert any(o.get("output_type") == "display_data" for c in nb.cells if c.cell_type == "code"
+               for o in c.get("outputs", [])), "the notebook drew no figure"

@@ -95,10 +95,14 @@ def run_policy(ctx):
     from uvt.eval.callback import RolloutEvalCallback
 
     rollout = RolloutEvalCallback.from_config(S.plain(cfg.get("eval")), output_dir=run_dir / "eval")
+    extra = [rollout] if rollout else []
+    if p.get("ema_decay"):
+        # Lightning's EMA of the weights; use_buffers=False keeps the normalisation statistics exact.
+        extra.append(L.pytorch.callbacks.EMAWeightAveraging(decay=float(p.ema_decay), use_buffers=False))
     kw = S.trainer_kwargs(cfg)
     trainer = L.Trainer(**kw, max_steps=int(p.max_steps), val_check_interval=int(p.val_every),
                         check_val_every_n_epoch=None, limit_val_batches=p.get("limit_val_batches"),
-                        callbacks=[checkpoint, *([rollout] if rollout else [])], default_root_dir=str(run_dir),
+                        callbacks=[checkpoint, *extra], default_root_dir=str(run_dir),
                         logger=L.pytorch.loggers.CSVLogger(str(run_dir), name="logs", version=""),
                         num_sanity_val_steps=0, enable_model_summary=False)
     if ckpt_path:
