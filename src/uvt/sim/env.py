@@ -86,14 +86,23 @@ def apply_fast_render(raw_env) -> None:
         ctx._set_mujoco_context_and_buffers()
 
 
-def proprio_keys(raw_env) -> list[str]:
-    """robosuite obs keys that make up ``proprio``, in order: per robot, per arm, pos/quat/gripper."""
-    keys = []
+GRIPPER_FILL = 2  # proprio slots of a missing gripper
+
+
+def proprio_keys(raw_env) -> list[str | None]:
+    """robosuite obs keys that make up ``proprio``, in order: per robot, per arm, pos/quat/gripper.
+
+    An arm without a gripper (robosuite's TwoArmPegInHole) has no gripper key; ``None`` stands in for
+    it and reads as two zeros, the same rule the data reader applies (``KeyMap.gripper_fill``), so
+    proprio is always [pos 3, quat 4, gripper 2] per arm in training and in evaluation."""
+    keys: list[str | None] = []
     for robot in raw_env.robots:
         prefix = robot.robot_model.naming_prefix
         for arm in robot.arms:
             arm_pf = f"{arm}_" if len(robot.arms) > 1 else ""
-            keys += [f"{prefix}{arm_pf}eef_pos", f"{prefix}{arm_pf}eef_quat", f"{prefix}{arm_pf}gripper_qpos"]
+            keys += [f"{prefix}{arm_pf}eef_pos", f"{prefix}{arm_pf}eef_quat"]
+            has_gripper = getattr(robot.gripper[arm], "dof", 0) > 0
+            keys.append(f"{prefix}{arm_pf}gripper_qpos" if has_gripper else None)
     return keys
 
 
@@ -154,7 +163,8 @@ class SimEnv:
         return self._obs(raw_obs), float(reward), self.steps >= self.task.horizon, info
 
     def _obs(self, raw_obs: dict) -> dict:
-        proprio = np.concatenate([np.asarray(raw_obs[k], dtype=np.float32).reshape(-1) for k in self.proprio_keys])
+        proprio = np.concatenate([np.asarray(raw_obs[k], dtype=np.float32).reshape(-1) if k is not None
+                                  else np.zeros(GRIPPER_FILL, np.float32) for k in self.proprio_keys])
         if self.cameras:
             images = np.stack([raw_obs[k] for k in self.image_keys]).transpose(0, 3, 1, 2)
             images = np.ascontiguousarray(images, dtype=np.uint8)

@@ -12,9 +12,10 @@ Every kind has a ``strength`` in [0, 1] that scales its magnitude linearly from 
 maximum named in its class (1). All randomness comes from the ``rng`` the env passes (seeded by the
 episode seed), so an episode replays exactly.
 
-Perturbations that edit the MuJoCo model (camera, lighting, colours) snapshot the fields they touch the
-first time they see a model and restore them before each new draw: robosuite envs here use
-``hard_reset=False``, so the model survives ``reset`` and edits would otherwise pile up. ``restore(env)``
+Perturbations that edit the MuJoCo model (camera, lighting, colours) record the original values of the
+fields they touch the first time any perturbation meets a model and restore them before each new draw:
+robosuite envs here use ``hard_reset=False``, so the model survives ``reset`` and edits would
+otherwise pile up. ``restore(env)``
 puts the model back for good (call it before reusing a live env unperturbed). A fresh env builds a
 fresh model, so nothing leaks into it.
 
@@ -78,8 +79,15 @@ class NoPerturbation(Perturbation):
         super().__init__(strength)
 
 
+# The model's own values of every field any perturbation has touched, keyed by the model: shared by
+# all perturbation objects, so a second perturbation on an already edited env still restores the
+# original scene, not the first one's edit.
+_PRISTINE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 class ModelEditPerturbation(Perturbation):
-    """Edits fields of ``sim.model``; snapshots them per model and restores before each draw.
+    """Edits fields of ``sim.model``; records their original values the first time any perturbation
+    meets the model and restores them before each draw.
 
     Subclasses list the fields they touch in ``fields`` (dotted for nested ones, e.g.
     ``vis.headlight.ambient``) and implement ``apply``.
@@ -87,26 +95,21 @@ class ModelEditPerturbation(Perturbation):
 
     fields: tuple[str, ...] = ()
 
-    def __init__(self, strength: float):
-        super().__init__(strength)
-        # keyed by the MjModel wrapper, so one perturbation object can serve several envs
-        self._snapshots: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
     def _model(self, sim_env):
         return sim_env.raw.sim.model
 
     def restore(self, sim_env) -> None:
         model = self._model(sim_env)
-        snap = self._snapshots.get(model)
-        if snap is None:
-            return
-        for name, value in snap.items():
-            _set_field(model, name, value)
+        pristine = _PRISTINE.get(model, {})
+        for name in self.fields:
+            if name in pristine:
+                _set_field(model, name, pristine[name])
 
     def on_reset(self, sim_env, rng: np.random.Generator) -> None:
         model = self._model(sim_env)
-        if model not in self._snapshots:
-            self._snapshots[model] = {name: np.array(_get_field(model, name)) for name in self.fields}
+        pristine = _PRISTINE.setdefault(model, {})
+        for name in self.fields:
+            pristine.setdefault(name, np.array(_get_field(model, name)))
         self.restore(sim_env)
         if self.strength > 0.0:
             self.apply(sim_env, model, rng)
@@ -335,7 +338,8 @@ class SensorNoise(Perturbation):
             return obs
         images = obs["images"]
         if images.dtype != np.uint8 or images.ndim != 4 or images.shape[1] != 3:
-            raise ValueError(f"SensorNoise: obs['images'] must be uint8 (V, 3, H, W), got {images.dtype} {images.shape}")
+            raise ValueError(
+                f"SensorNoise: obs['images'] must be uint8 (V, 3, H, W), got {images.dtype} {images.shape}")
         img = images.astype(np.float32)
         if self.mode in ("gaussian", "both"):
             img += rng.normal(0.0, self.strength * self.max_sigma, img.shape).astype(np.float32)
@@ -443,18 +447,20 @@ def build_perturbation(cfg: Perturbation | Mapping[str, Any] | None) -> Perturba
 
         out = instantiate(cfg)
         if not isinstance(out, Perturbation):
-            raise TypeError(f"perturbation _target_ {cfg['_target_']!r} built a {type(out).__name__}, not a Perturbation")
+            raise TypeError(
+                f"perturbation _target_ {cfg['_target_']!r} built a {type(out).__name__}, not a Perturbation")
         return out
     if "compose" in cfg:
         return Compose(cfg["compose"])
     kind = cfg.pop("kind", None)
     if kind not in KINDS:
-        raise ValueError(f"perturbation config needs 'kind' (or '_target_'); got {kind!r}; valid kinds: {sorted(KINDS)}")
+        raise ValueError(
+            f"perturbation config needs 'kind' (or '_target_'); got {kind!r}; valid kinds: {sorted(KINDS)}")
     return KINDS[kind](**cfg)
 
 
-def image_change_table(task: str = "Lift", strengths: Sequence[float] = (0.25, 0.5, 1.0), seeds: Sequence[int] = (0, 1, 2),
-                       image_size: int = 64) -> dict[str, dict[float, float]]:
+def image_change_table(task: str = "Lift", strengths: Sequence[float] = (0.25, 0.5, 1.0),
+                       seeds: Sequence[int] = (0, 1, 2), image_size: int = 64) -> dict[str, dict[float, float]]:
     """Mean absolute uint8 change of the first reset's images, per kind and strength, against the
     unperturbed env at the same seeds (the language kind changes no pixel and is left out)."""
     from uvt.sim.env import make_env

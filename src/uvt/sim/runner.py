@@ -66,13 +66,15 @@ class _Recorder:
     def __init__(self, env):
         self.env = env
         self.actions, self.states, self.rewards = [], [], []
-        self.obs: dict[str, list] = {k: [] for k in (*env.image_keys, *env.proprio_keys)}
+        # a missing gripper (None) has no obs key to record; readers fill its slots with zeros
+        self.proprio_keys = [k for k in env.proprio_keys if k is not None]
+        self.obs: dict[str, list] = {k: [] for k in (*env.image_keys, *self.proprio_keys)}
 
     def before_step(self, obs: dict) -> None:
         self.states.append(self.env.sim_state())
         for i, k in enumerate(self.env.image_keys):
             self.obs[k].append(obs["images"][i].transpose(1, 2, 0))   # stored (H, W, 3) as robomimic does
-        for k in self.env.proprio_keys:
+        for k in self.proprio_keys:
             self.obs[k].append(np.asarray(obs["raw"][k], dtype=np.float32))
 
     def after_step(self, action: np.ndarray, reward: float) -> None:
