@@ -2,8 +2,9 @@
 
     python benchmarks/bench_mvae.py [--steps 600] [--batch 256] [--threads 2]
 
-Both loops use the same batch loader, optimiser, LR schedule and gradient clipping; the ratio is
-Lightning / bare (goal: >= 0.9, i.e. within 10 %).
+Both loops use the same batch loader, optimiser, LR schedule and gradient clipping; the bare loop
+computes the same objective (``training_loss``) but skips Lightning's metric logging, which is part
+of what is being measured. The ratio is Lightning / bare (goal: >= 0.9, i.e. within 10 %).
 """
 
 import argparse
@@ -33,7 +34,7 @@ def bare_loop(pairs, steps, batch):
     done, t0 = 0, time.perf_counter()
     while done < steps:
         for b in loader:
-            loss = module.training_step(b, done)
+            loss, _ = module.training_loss(b)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(module.parameters(), 1.0)

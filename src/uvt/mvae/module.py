@@ -74,10 +74,19 @@ class MVAEModule(L.LightningModule):
         return {"action_l1": l_act, "code_ce": l_dyn, "kl": l_kl, "roundtrip_action_l1": l1_rt,
                 "code_acc": acc, "mu": out["mu"]}
 
-    def training_step(self, batch, batch_idx):
+    def training_loss(self, batch) -> tuple[Tensor, dict[str, Tensor]]:
+        """The weighted objective and its parts (what training_step optimises, without logging)."""
         parts = self.compute_losses(batch, sample=self.loss_cfg["sample_latent"])
         c = self.loss_cfg
         loss = c["action_weight"] * parts["action_l1"] + c["code_weight"] * parts["code_ce"] + self.kl_beta() * parts["kl"]
+        return loss, parts
+
+    def training_step(self, batch, batch_idx):
+        loss, parts = self.training_loss(batch)
+        # Each self.log costs a little; the logger only writes every log_every_n_steps anyway.
+        every = self.trainer.log_every_n_steps if self._trainer is not None else 1
+        if self.global_step % max(1, every) != 0:
+            return loss
         self.log_dict({"train/loss": loss, "train/action_l1": parts["action_l1"], "train/code_ce": parts["code_ce"],
                        "train/kl": parts["kl"], "train/code_acc": parts["code_acc"],
                        "train/alpha_a": self.model.alpha_a, "train/alpha_z": self.model.alpha_z,
