@@ -230,13 +230,17 @@ def test_bad_config_and_batches_fail_before_training(tmp_path):
 
 # -- slow: quality on the toy data ------------------------------------------------------------------------
 @pytest.mark.slow
-def test_default_lam_codes_predict_actions_better_than_shuffled(tmp_path):
-    train, val = loaders(num_demos=32, batch_size=32)
-    c = cfg("feature")
-    c["metrics"] = {"max_samples": 2048, "probe_folds": 5}
+@pytest.mark.parametrize("name", ["univla_like", "villax_like"])
+def test_shipped_configs_codes_predict_actions_better_than_shuffled(name, tmp_path):
+    """The shipped configs (at the toy's 32 px and k=4) on the toy data: codes carry the motion."""
+    composed = OmegaConf.merge({"data": {"image_size": SIZE, "frame_gap": GAP}},
+                               {"lam": OmegaConf.load(CONF / f"{name}.yaml")})
+    c = OmegaConf.to_container(composed.lam, resolve=True)
+    c["metrics"].update(max_samples=2048)
+    train, _ = loaders(num_demos=32, batch_size=32)
     _, m = train_lam(c, train, DataLoader(toy(12, 100), batch_size=64), max_steps=1500, out_dir=tmp_path,
-                     seed=0, trainer_kwargs={"enable_progress_bar": False})
+                     seed=0, trainer_kwargs={"enable_progress_bar": False, "logger": False})
     assert m["probe_r2"] > m["probe_r2_shuffled"] + 0.15, m
-    assert m["nmi"] > m["nmi_shuffled"] + 0.05, m
+    assert m["nmi"] > m["nmi_shuffled"] + 0.1, m
     assert m["recon_gap"] > 0, m
     assert m["codebook_usage"] >= 0.5, m

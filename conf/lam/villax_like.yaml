@@ -1,6 +1,6 @@
-# Villa-X-like latent action model: an inverse-dynamics head over the pixel pair (v_t, v_{t+k},
-# their difference) emits N=4 tokens from a K=32 codebook; the decoder predicts the *pixels* of
-# v_{t+k} from v_t and the codes (residual). Code: uvt.lam (docs/lam.md).
+# Villa-X-like latent action model: an inverse-dynamics head over conv features of (v_t, v_{t+k})
+# emits N=4 tokens from a K=32 codebook; the decoder predicts the *pixels* of v_{t+k} from v_t and
+# the codes (residual). Code: uvt.lam (docs/lam.md).
 name: villax_like
 frame_gap: ${oc.select:data.frame_gap,8}
 max_steps: 5000                   # ~9 min on one idle core of this CPU at 64 px (benchmarks/bench_lam.py)
@@ -16,6 +16,7 @@ model:
   width: 32
   feat_dim: 64
   cond_channels: 16
+  idm_input: features             # features (of the decoder's frame encoder) | pixels (stacked pair + difference)
   quantizer:
     kind: vq                      # vq (k-means init + dead-code restart) | fsq
     kmeans_init: true

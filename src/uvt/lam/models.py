@@ -3,7 +3,7 @@
 * ``FeatureLAM`` (univla_like): an inverse-dynamics head reads features of (v_t, v_{t+k}) and emits N
   quantised tokens; a forward decoder predicts the *features* of v_{t+k} from features of v_t and the
   tokens. Targets come from an EMA copy of the LAM's own encoder (stop-gradient), layer-normalised
-  per cell; a small pixel reconstruction of v_t anchors the encoder so the feature space cannot
+  per cell; a small (half-resolution) pixel reconstruction of v_t anchors the encoder so the feature space cannot
   collapse to a constant. Optionally a first stage feeds the instruction to the decoder with a
   separate "task-irrelevant" codebook, which is then frozen while the exported (task-centric) codes
   are learnt, as UniVLA does.
@@ -128,34 +128,46 @@ class LAMBase(nn.Module):
 
 
 class PixelLAM(LAMBase):
-    """villax_like: pixel-space forward model."""
+    """villax_like: pixel-space forward model. ``idm_input``: "pixels" (the IDM convolves the stacked
+    pair and its difference) or "features" (it reads the frame encoder's features of both frames,
+    the encoder the decoder also uses)."""
 
     prediction_space = "pixels"
 
     def __init__(self, image_size: int = 64, num_tokens: int = 4, codebook_size: int = 32, code_dim: int = 32,
-                 width: int = 32, feat_dim: int = 64, cond_channels: int = 16, quantizer: dict | None = None):
+                 width: int = 32, feat_dim: int = 64, cond_channels: int = 16, idm_input: str = "features",
+                 quantizer: dict | None = None):
         super().__init__(image_size, num_tokens, codebook_size, code_dim, quantizer)
-        # IDM sees both frames and their difference: motion is then one conv away.
-        self.idm_stem = ConvEncoder(9, width, feat_dim, image_size)
-        self.idm_head = TokenHead(feat_dim, feat_dim, num_tokens, code_dim)
+        if idm_input not in ("pixels", "features"):
+            raise ValueError(f"idm_input={idm_input!r}: valid choices are ('pixels', 'features')")
+        self.idm_input = idm_input
         self.frame_encoder = ConvEncoder(3, width, feat_dim, image_size)
+        if idm_input == "pixels":
+            # both frames and their difference: motion is then one conv away
+            self.idm_stem = ConvEncoder(9, width, feat_dim, image_size)
+        self.idm_head = TokenHead(feat_dim if idm_input == "pixels" else 3 * feat_dim, feat_dim, num_tokens, code_dim)
         self.cond = GridConditioner(num_tokens * code_dim, cond_channels)
         self.decoder = PixelDecoder(feat_dim + cond_channels, width, image_size, out_ch=3)
 
-    def _tokens(self, x_t, x_tk):
-        return self.idm_head(self.idm_stem(torch.cat([x_t, x_tk, x_tk - x_t], 1)))
+    def _tokens(self, x_t, x_tk, f_t=None):
+        if self.idm_input == "pixels":
+            return self.idm_head(self.idm_stem(torch.cat([x_t, x_tk, x_tk - x_t], 1)))
+        f_t = self.frame_encoder(x_t) if f_t is None else f_t
+        f_tk = self.frame_encoder(x_tk)
+        return self.idm_head(torch.cat([f_t, f_tk, f_tk - f_t], 1))
 
-    def _predict(self, x_t, q, x_tk=None):
-        f = torch.cat([self.frame_encoder(x_t), self.cond(q)], 1)
-        return x_t + self.decoder(f)
+    def _predict(self, x_t, q, x_tk=None, f_t=None):
+        f_t = self.frame_encoder(x_t) if f_t is None else f_t
+        return x_t + self.decoder(torch.cat([f_t, self.cond(q)], 1))
 
     def _target(self, x_tk):
         return x_tk
 
     def losses(self, v_t, v_tk, instruction=None):
         x_t, x_tk = self._inputs(v_t, v_tk)
-        q, idx, q_loss = self.quantizer(self._tokens(x_t, x_tk))
-        recon = F.mse_loss(self._predict(x_t, q), x_tk)
+        f_t = self.frame_encoder(x_t)  # shared by the inverse-dynamics head and the decoder
+        q, idx, q_loss = self.quantizer(self._tokens(x_t, x_tk, f_t))
+        recon = F.mse_loss(self._predict(x_t, q, f_t=f_t), x_tk)
         return {"loss": recon + q_loss, "recon": recon.detach(), "quant": q_loss.detach(), "indices": idx,
                 "codebook_size": self.codebook_size}
 
@@ -186,7 +198,10 @@ class FeatureLAM(LAMBase):
             nn.Conv2d(2 * feat_dim, feat_dim, 1))
         nn.init.zeros_(self.decoder[-1].weight)  # residual starts as "no change"
         nn.init.zeros_(self.decoder[-1].bias)
-        self.anchor = PixelDecoder(feat_dim, width, image_size, out_ch=3) if anchor_weight > 0 else None
+        # The anchor only has to keep features informative, so it reconstructs v_t at half resolution
+        # (at least 32 px): the full-resolution decoder cost more than the rest of the model.
+        self.anchor_size = max(32, image_size // 2)
+        self.anchor = PixelDecoder(feat_dim, width, self.anchor_size, out_ch=3) if anchor_weight > 0 else None
         self.language_stage = bool(language_stage)
         # stage 1 = instruction-conditioned, task-irrelevant codes; stage 2 = the exported codes.
         self.register_buffer("stage", torch.tensor(1 if language_stage else 2))
@@ -260,7 +275,8 @@ class FeatureLAM(LAMBase):
         recon = F.mse_loss(self._decode_features(f_t, x_t, cond), self._target(x_tk))
         loss = recon + q_loss
         if self.anchor is not None:
-            anchor = F.mse_loss(self.anchor(f_t), x_t)
+            small = F.adaptive_avg_pool2d(x_t, self.anchor_size) if self.anchor_size != self.image_size else x_t
+            anchor = F.mse_loss(self.anchor(f_t), small)
             loss = loss + self.anchor_weight * anchor
             out["anchor"] = anchor.detach()
         k = self.codebook_size if int(self.stage) == 2 else self.lang_quantizer.codebook_size
