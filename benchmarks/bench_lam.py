@@ -9,9 +9,9 @@ in-memory toy frames at the configured resolution, so data loading from HDF5 is 
 Prints one table. "wall" rates are what this run got; "/CPU-s" rates are per CPU-second of this
 process: with --threads 1 that is the rate on one core nobody else uses (the machine here is shared,
 so wall rates swing with the neighbours' load; with more threads on a busy machine, OpenMP spinning
-inflates CPU time and the /CPU-s rates under-estimate). "budget min (CPU)" = the config's
-max_steps at the /CPU-s rate; "37k extract s (CPU)" = extraction of the default single_arm
-dataset (~37k samples) at that rate.
+inflates CPU time and the /CPU-s rates under-estimate). "budget min" = the config's max_steps at
+the wall rate; "37k extract s" = extraction of the default single_arm dataset (~37k samples) at the
+wall rate.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import torch
 from omegaconf import OmegaConf
 from torch.utils.data import DataLoader
 
-from uvt.lam import build_lam, extract_codes
+from uvt.lam import extract_codes
 from uvt.lam.module import LAMModule
 from uvt.lam.toy import MovingSquareDataset
 
@@ -95,10 +95,10 @@ def bench(name: str, ds, args) -> dict:
     train_wall, train_cpu = timer.rates()
     return {"lam": name, "N x K": f"{lam.num_tokens} x {lam.codebook_size}", "batch": batch,
             "steps/s wall": train_wall, "steps/CPU-s": train_cpu, "max_steps": max_steps,
-            "budget min (CPU)": max_steps / train_cpu / 60,
+            "budget min": max_steps / train_wall / 60,
             "extract/s wall": extract_wall, "extract/CPU-s": extract_cpu,
             "encode/s wall": encode_wall, "encode/CPU-s": encode_cpu,
-            "37k extract s (CPU)": DEFAULT_SAMPLES / extract_cpu}
+            "37k extract s": DEFAULT_SAMPLES / extract_wall}
 
 
 def quality(args) -> None:

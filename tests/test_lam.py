@@ -56,11 +56,24 @@ def fit(kind, out_dir, steps=200, seed=0, **model_kw):
                      trainer_kwargs={"enable_progress_bar": False})
 
 
-@pytest.fixture(scope="module", params=["feature", "pixel"])
+# Both LAMs and both quantisers: the feature LAM with FSQ (the shipped default), the pixel LAM with VQ.
+@pytest.fixture(scope="module", params=[("feature", "fsq"), ("pixel", "vq")], ids=["feature-fsq", "pixel-vq"])
 def trained(request, tmp_path_factory):
-    out = tmp_path_factory.mktemp(f"lam_{request.param}")
-    lam, metrics = fit(request.param, out)
-    return request.param, lam, metrics, out
+    kind, quantizer = request.param
+    out = tmp_path_factory.mktemp(f"lam_{kind}")
+    lam, metrics = fit(kind, out, quantizer={"kind": quantizer})
+    return kind, lam, metrics, out
+
+
+def collapse(lam) -> None:
+    """Make the quantiser map every input to one code."""
+    q = lam.quantizer
+    if q.kind == "vq":
+        cb = q.vq.codebook
+        q.vq.codebook = cb[:1].expand_as(cb).clone()  # every code identical -> argmin = code 0
+    else:
+        torch.nn.init.zeros_(q.fsq.project_in.weight)  # every token -> the same scalars -> one code
+        torch.nn.init.zeros_(q.fsq.project_in.bias)
 
 
 def batch_frames(n=16, seed=3):
@@ -116,8 +129,7 @@ def test_checkpoint_roundtrip_gives_identical_codes(trained, tmp_path):
 def test_collapsed_quantiser_is_detected_by_usage(trained, caplog):
     kind, lam, _, out = trained
     collapsed = load_lam(out / "lam.pt")
-    cb = collapsed.quantizer.vq.codebook
-    collapsed.quantizer.vq.codebook = cb[:1].expand_as(cb).clone()  # every code identical -> argmin = code 0
+    collapse(collapsed)
     _, val = loaders()
     with caplog.at_level(logging.WARNING, logger="uvt.lam.metrics"):
         m = lam_quality_metrics(collapsed, val, max_samples=256, probe_folds=3)
@@ -137,9 +149,10 @@ def test_same_seed_reproduces_the_same_lam(tmp_path):
     assert torch.equal(a.encode(v_t, v_tk)[0], b.encode(v_t, v_tk)[0])
 
 
-def test_fsq_quantiser_and_language_stage(tmp_path):
+@pytest.mark.parametrize("quantizer", ["vq", "fsq"])
+def test_language_stage(quantizer, tmp_path):
     train, val = loaders()
-    c = cfg("feature", language_stage=True, quantizer={"kind": "fsq"})
+    c = cfg("feature", language_stage=True, quantizer={"kind": quantizer})
     c["train"] = {"language_stage_fraction": 0.5}
     lam, m = train_lam(c, train, val, max_steps=20, out_dir=tmp_path, seed=0,
                        trainer_kwargs={"enable_progress_bar": False, "logger": False})
@@ -176,7 +189,7 @@ def test_configs_build_the_specified_lams(name, cls, n, k):
 
 # -- bad input ------------------------------------------------------------------------------------------
 def test_bad_frames_fail_with_clear_errors():
-    lam = build_lam(cfg("pixel"))
+    lam = build_lam(cfg("pixel", quantizer={"kind": "vq"}))
     good = torch.zeros(2, 3, SIZE, SIZE, dtype=torch.uint8)
     with pytest.raises(ValueError, match=r"expected shape \(B, 3, 32, 32\)"):
         check_frames(torch.zeros(2, SIZE, SIZE, 3, dtype=torch.uint8), SIZE)
@@ -215,6 +228,10 @@ def test_bad_config_and_batches_fail_before_training(tmp_path):
     train, val = loaders()
     with pytest.raises(ValueError, match="valid choices are"):
         build_lam(cfg("pixel", quantizer={"kind": "lfq"}))
+    with pytest.raises(ValueError, match="do not apply to kind='fsq'"):
+        build_lam(cfg("pixel", quantizer={"kind": "fsq", "kmeans_init": True}))
+    with pytest.raises(ValueError, match="give 12 codes"):
+        build_lam(cfg("pixel", quantizer={"kind": "fsq", "levels": [4, 3]}))
     with pytest.raises(ValueError, match="not a LAM class"):
         build_lam({"model": {"_target_": "torch.nn.Linear"}})
     with pytest.raises(ValueError, match="32 \\* 2\\^m"):

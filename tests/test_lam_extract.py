@@ -20,9 +20,7 @@ def lam_and_data():
     ds = MovingSquareDataset(num_demos=5, episode_len=20, image_size=32, frame_gap=4, seed=0)
     lam = build_lam({"name": "toy", "frame_gap": 4,
                      "model": {"_target_": "uvt.lam.models.PixelLAM", "image_size": 32, "codebook_size": 16}})
-    b = next(iter(DataLoader(ds, batch_size=64, shuffle=True)))
-    lam.losses(b["images"][:, 0], b["future_images"][:, 0])  # one training forward: k-means init of the codebook
-    return lam.eval(), ds
+    return lam.eval(), ds  # untrained FSQ LAM: codes are still a deterministic function of the frames
 
 
 def test_extraction_covers_every_sample_and_honours_the_mask(lam_and_data, tmp_path):

@@ -5,7 +5,7 @@
 # Code: uvt.lam (docs/lam.md). Frames t and t+k with k = data.frame_gap (default 8 = the chunk length).
 name: univla_like
 frame_gap: ${oc.select:data.frame_gap,8}
-max_steps: 5000                   # ~12 min on one idle core of this CPU at 64 px (benchmarks/bench_lam.py)
+max_steps: 5000                   # 10-11.5 min at 64 px on 1 thread of this CPU, 8-9.5 on 2 (docs/lam.md)
 batch_size: 32
 extract_batch_size: 256           # codes stage
 view_index: 0                     # camera in the batch's view order: 0 = agentview, 1 = eye_in_hand
@@ -25,12 +25,10 @@ model:
   language_codebook_size: 4
   text_dim: 64
   quantizer:
-    kind: vq                      # vq (k-means init + dead-code restart) | fsq
-    kmeans_init: true
-    kmeans_iters: 10
-    decay: 0.8                    # codebook EMA decay
-    commitment_weight: 0.25
-    dead_code_threshold_ratio: 0.1   # restart codes used < 10 % of the mean code's EMA count
+    kind: fsq                     # fsq (no codebook to collapse; best on the toy data, docs/lam.md) | vq
+    levels: [4, 4]                # product = codebook_size
+    # kind: vq takes instead: kmeans_init (true), kmeans_iters (10), decay (0.8),
+    #   commitment_weight (0.25), dead_code_threshold_ratio (0.1: restart codes used < 10 % of the mean)
 optim:
   lr: 1.0e-3
   weight_decay: 0.01

@@ -3,7 +3,7 @@
 # the codes (residual). Code: uvt.lam (docs/lam.md).
 name: villax_like
 frame_gap: ${oc.select:data.frame_gap,8}
-max_steps: 5000                   # ~9 min on one idle core of this CPU at 64 px (benchmarks/bench_lam.py)
+max_steps: 5000                   # 9.5-10.5 min at 64 px on 1 thread of this CPU, 7-9 on 2 (docs/lam.md)
 batch_size: 32
 extract_batch_size: 256           # codes stage
 view_index: 0                     # 0 = agentview, 1 = eye_in_hand
@@ -18,12 +18,10 @@ model:
   cond_channels: 16
   idm_input: features             # features (of the decoder's frame encoder) | pixels (stacked pair + difference)
   quantizer:
-    kind: vq                      # vq (k-means init + dead-code restart) | fsq
-    kmeans_init: true
-    kmeans_iters: 10
-    decay: 0.8
-    commitment_weight: 0.25
-    dead_code_threshold_ratio: 0.1
+    kind: fsq                     # fsq (no codebook to collapse; best on the toy data, docs/lam.md) | vq
+    levels: [8, 4]                # product = codebook_size
+    # kind: vq takes instead: kmeans_init (true), kmeans_iters (10), decay (0.8),
+    #   commitment_weight (0.25), dead_code_threshold_ratio (0.1: restart codes used < 10 % of the mean)
 optim:
   lr: 1.0e-3
   weight_decay: 0.01

@@ -207,7 +207,9 @@ class FeatureLAM(LAMBase):
         self.register_buffer("stage", torch.tensor(1 if language_stage else 2))
         if self.language_stage:
             self.lang_idm_head = TokenHead(3 * feat_dim, feat_dim, language_tokens, code_dim)
-            self.lang_quantizer = build_quantizer(quantizer, code_dim, language_codebook_size)
+            # same kind as the main quantiser; FSQ levels are re-derived for the smaller codebook
+            lang_q = {k: v for k, v in (quantizer or {}).items() if k != "levels"}
+            self.lang_quantizer = build_quantizer(lang_q, code_dim, language_codebook_size)
             self.lang_cond = GridConditioner(language_tokens * code_dim, cond_channels)
             self.text = InstructionEmbedding(text_dim)
             self.text_cond = GridConditioner(text_dim, cond_channels)

@@ -68,10 +68,9 @@ class PixelDecoder(nn.Module):
 class TokenHead(nn.Module):
     """(B, in_ch, 8, 8) -> (B, N, C): the N pre-quantisation latent-action tokens.
 
-    Local motion features are pooled over space (mean and max) before the tokens are formed: the
-    codes then say *how* things moved, not *where* they ended up. Without pooling, a LAM on a scene
-    with one moving object learns to code the object's absolute future position, which decodes just
-    as well but is not an action."""
+    Local motion features are pooled over space (mean and max) before the tokens are formed, so the
+    codes say *how* things moved rather than *where* they ended up: an unpooled head can code an
+    object's absolute future position, which decodes as well but is not an action."""
 
     def __init__(self, in_ch: int, hidden: int, num_tokens: int, code_dim: int):
         super().__init__()

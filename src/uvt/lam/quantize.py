@@ -1,8 +1,10 @@
 """Token quantisers for LAMs, on top of vector-quantize-pytorch, behind one small interface.
 
-Plain VQ collapses to one or two codes on toy data, so the default is VQ with k-means initialisation
-(from the first training batch) and EMA dead-code restarts; FSQ (no codebook to collapse) is the
-alternative. Both map (B, N, C) token vectors to indices in [0, K) and back.
+Plain VQ is known to collapse to one or two codes on toy data. The default is FSQ (finite scalar quantisation:
+each token is projected to a few scalars rounded to fixed levels, so there is no codebook to
+collapse; on the toy data its codes were also the most action-like, docs/lam.md); the alternative is
+VQ with k-means initialisation (from the first training batch) and EMA dead-code restarts. Both map
+(B, N, C) token vectors to indices in [0, K) and back.
 """
 
 from __future__ import annotations
@@ -13,7 +15,10 @@ import torch
 from torch import nn
 from vector_quantize_pytorch import FSQ, VectorQuantize
 
-QUANTIZER_KINDS = ("vq", "fsq")
+QUANTIZER_KINDS = ("fsq", "vq")
+# Options each kind accepts (anything else in the config is an error, not silently ignored).
+KIND_OPTIONS = {"fsq": ("levels",),
+                "vq": ("kmeans_init", "kmeans_iters", "decay", "commitment_weight", "dead_code_threshold_ratio")}
 
 
 class CodeQuantizer(nn.Module):
@@ -73,13 +78,15 @@ def _default_fsq_levels(codebook_size: int) -> list[int]:
 
 
 def build_quantizer(cfg: dict | None, dim: int, codebook_size: int) -> CodeQuantizer:
-    """Quantiser from a plain config dict ({'kind': 'vq'|'fsq', ...}); None means VQ defaults."""
+    """Quantiser from a plain config dict ({'kind': 'fsq'|'vq', ...options}); None means FSQ defaults."""
     cfg = dict(cfg or {})
-    kind = cfg.pop("kind", "vq")
-    try:
-        return CodeQuantizer(kind, dim, codebook_size, **cfg)
-    except TypeError as e:
-        raise ValueError(f"quantizer config {cfg}: {e}") from e
+    kind = cfg.pop("kind", "fsq")
+    if kind not in QUANTIZER_KINDS:
+        raise ValueError(f"quantizer.kind={kind!r}: valid choices are {QUANTIZER_KINDS}")
+    unknown = sorted(set(cfg) - set(KIND_OPTIONS[kind]))
+    if unknown:
+        raise ValueError(f"quantizer options {unknown} do not apply to kind={kind!r}; it takes {list(KIND_OPTIONS[kind])}")
+    return CodeQuantizer(kind, dim, codebook_size, **cfg)
 
 
 def code_histogram(indices: torch.Tensor, codebook_size: int) -> torch.Tensor:

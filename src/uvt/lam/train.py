@@ -7,18 +7,17 @@ Writes ``<out_dir>/lam.pt`` (plain checkpoint, see ``build.save_lam``) and
 
 from __future__ import annotations
 
+import inspect
 import json
 import logging
 import os
 import time
 from pathlib import Path
 
-import inspect
-
 import lightning as L
 
 from .batch import lam_inputs
-from .build import _plain, build_lam, save_lam
+from .build import _plain, save_lam
 from .metrics import lam_quality_metrics
 from .module import LAMModule
 from .protocol import check_frames
