@@ -97,3 +97,31 @@ def test_resumable_build_keeps_work_after_failure(tmp_path):
     assert not hit and seen == [["piece_0"]]
     assert sorted(p.name for p in art.path.iterdir()) == ["meta.json", "piece_0", "piece_1"]
     assert cache.clean_partial() == 0
+
+
+def _hold_lock_and_build(root, started):
+    cache = ArtifactCache(root)
+
+    def build(d):
+        (d / "part.bin").write_bytes(b"x")
+        started.set()
+        time.sleep(60)
+
+    cached_stage(cache, "s", "k", build)
+
+
+def test_clean_partial_spares_a_build_in_progress(tmp_path):
+    """A second run (another sweep job) must not delete a build another process is still writing."""
+    ctx = mp.get_context("spawn")
+    started = ctx.Event()
+    p = ctx.Process(target=_hold_lock_and_build, args=(str(tmp_path), started))
+    p.start()
+    try:
+        assert started.wait(60)
+        cache = ArtifactCache(tmp_path)
+        assert cache.clean_partial() == 0
+        assert list(tmp_path.glob("s/.tmp-*/part.bin"))
+    finally:
+        os.kill(p.pid, signal.SIGKILL)
+        p.join()
+    assert ArtifactCache(tmp_path).clean_partial() == 1

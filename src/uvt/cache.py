@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from filelock import FileLock
+from filelock import FileLock, Timeout
 
 log = logging.getLogger(__name__)
 
@@ -122,13 +122,21 @@ class ArtifactCache:
             raise
 
     def clean_partial(self) -> int:
-        """Remove temporary directories left by killed builds. Returns how many were removed."""
+        """Remove temporary directories left by killed builds. Returns how many were removed.
+
+        A build holds its artifact's lock while it runs, so a temp dir whose lock can be taken
+        belongs to a dead process; one whose lock is held is another job's build in progress and
+        is left alone."""
         n = 0
         for tmp in self.root.glob("*/.tmp-*"):
-            shutil.rmtree(tmp, ignore_errors=True)
-            n += 1
+            key = tmp.name[len(".tmp-"):].rsplit("-", 1)[0]
+            try:
+                with self.lock(tmp.parent.name, key).acquire(timeout=0):
+                    shutil.rmtree(tmp, ignore_errors=True)
+                    n += 1
+            except Timeout:
+                continue
         return n
-
 
     def lock(self, stage: str, key: str) -> FileLock:
         """Inter-process lock for one artifact: parallel sweep jobs that need the same upstream stage
