@@ -12,7 +12,6 @@ import json
 import logging
 import shutil
 import time
-from pathlib import Path
 
 import lightning as L
 from omegaconf import DictConfig
