@@ -11,4 +11,7 @@ job:
     override_dirname:
       kv_sep: "="
       item_sep: ","
-      exclude_keys: [run_name, +experiment, experiment, +sweep, sweep, force, resume]
+      # Keys that do not change a job's result stay out of its directory name (a path value would
+      # even nest directories), so a relaunch with other threads/paths still finds and resumes the job.
+      exclude_keys: [run_name, +experiment, experiment, +sweep, sweep, force, resume, num_threads,
+                     paths.output_dir, paths.cache_dir, paths.root_dir]

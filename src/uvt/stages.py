@@ -84,8 +84,15 @@ def datamodule(cfg: DictConfig, demos_dir: Path, **kwargs):
 
 # --- lam / codes ---------------------------------------------------------------------------
 
+def _dev_run(cfg: DictConfig) -> dict:
+    """``trainer.fast_dev_run`` enters the key of the stages that train, so a few-batch smoke model is
+    never served from the cache to a real run (and unset it leaves the keys unchanged)."""
+    dev = (cfg.get("trainer") or {}).get("fast_dev_run")
+    return {"fast_dev_run": dev} if dev else {}
+
+
 def lam_config(cfg: DictConfig) -> dict:
-    return {"lam": plain(cfg.lam), "frame_gap": int(cfg.data.frame_gap), "seed": int(cfg.seed)}
+    return {"lam": plain(cfg.lam), "frame_gap": int(cfg.data.frame_gap), "seed": int(cfg.seed), **_dev_run(cfg)}
 
 
 def build_lam(cfg: DictConfig, out: Path, demos_dir: Path) -> dict:
@@ -131,7 +138,7 @@ def mvae_config(cfg: DictConfig) -> dict:
         m["chunk"] = int(cfg.data.chunk)
     if m.get("codes_file"):  # a user's file: its content decides the key, not its path
         m["codes_file_sha"] = hashlib.sha256(Path(m["codes_file"]).read_bytes()).hexdigest()[:16]
-    return {"mvae": m, "seed": int(cfg.seed)}
+    return {"mvae": m, "seed": int(cfg.seed), **_dev_run(cfg)}
 
 
 def mvae_pairs(cfg: DictConfig, dm, codes_file: Path | None, split: str | None):

@@ -1,0 +1,56 @@
+"""Every experiment composes and runs end to end under ``trainer.fast_dev_run`` (one batch per
+training stage, one short evaluation episode), as one Hydra multirun over ``+experiment=glob(*)``."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from uvt.pipeline import plan
+from uvt.stages import lam_config, mvae_config
+
+ROOT = Path(__file__).resolve().parents[1]
+EXPERIMENTS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
+TINY = ["+trainer.fast_dev_run=true", "data.tasks=[Lift]", "data.demos_per_task=2", "data.image_size=32",
+        "eval=smoke", "num_threads=1"]
+
+
+def _compose(overrides):
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=overrides, return_hydra_config=False)
+    return OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
+
+
+@pytest.fixture(scope="module")
+def multirun(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("experiments")
+    env = {**os.environ, "UVT_CACHE": str(tmp / "cache"), "MUJOCO_GL": "egl"}
+    cmd = [sys.executable, str(ROOT / "train.py"), "-m", "+experiment=glob(*)", *TINY,
+           f"paths.output_dir={tmp / 'out'}"]
+    proc = subprocess.run(cmd, cwd=tmp, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return tmp / "out" / "sweeps"
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_experiment_runs_every_stage_it_needs(multirun, experiment):
+    cfg = _compose([f"+experiment={experiment}"])
+    found = list((multirun / cfg.run_name).glob("*/metrics.json"))
+    assert len(found) == 1, f"expected one job dir for {experiment} under {multirun / cfg.run_name}: {found}"
+    metrics = json.loads(found[0].read_text())
+    assert list(metrics["stages"]) == plan(cfg)
+    if "policy" in metrics["stages"]:
+        assert metrics["metrics"]["policy/steps"] == 1          # fast_dev_run: a single batch
+        assert "policy/eval/single_arm/Lift/success" in metrics["metrics"]   # the one-episode evaluation ran
+
+
+def test_fast_dev_run_never_shares_a_cache_key_with_a_real_run():
+    real = _compose(["+experiment=uvt_pi05"])
+    dev = _compose(["+experiment=uvt_pi05", "+trainer.fast_dev_run=true"])
+    assert lam_config(real) != lam_config(dev) and mvae_config(real) != mvae_config(dev)
+    assert "fast_dev_run" not in lam_config(real)   # unset, the keys of existing caches are unchanged
