@@ -1,0 +1,59 @@
+"""CLI: ``python -m uvt.report <multirun or run dirs...> [--out DIR]`` (see docs/report.md)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+from uvt.report.build import build_report
+from uvt.report.runs import DEFAULT_IGNORE, ReportError
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="python -m uvt.report",
+        description="Tables (Markdown + CSV, laid out like the paper's Tables I and III) and success-vs-step "
+                    "plots of the runs in and below the given directories: success mean and 95 % CI over seeds "
+                    "per task and suite at each evaluated training step, plus every missing or unfinished run.")
+    p.add_argument("dirs", nargs="+", help="run directories, sweep roots (outputs/sweeps/<name>) or folders of them")
+    p.add_argument("--out", default=None, help="output directory (default: <first dir>/report)")
+    p.add_argument("--ignore", action="append", default=[], metavar="KEY",
+                   help="a config key (dotted, prefix match) that must not split methods, e.g. policy.max_steps; "
+                        f"repeatable. Always ignored: {', '.join(DEFAULT_IGNORE)}")
+    p.add_argument("--finished-only", action="store_true",
+                   help="use only runs that finished (metrics.json, status not running/failed); by default the "
+                        "evaluations an unfinished run already wrote are used (and the run is listed)")
+    p.add_argument("--strict", action="store_true", help="exit with status 1 when anything is missing or unfinished")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(argv)
+    from rich.console import Console
+
+    err = Console(stderr=True)
+    command = "python -m uvt.report " + shlex.join(argv)
+    try:
+        rep = build_report(args.dirs, args.out, ignore=tuple(args.ignore), finished_only=args.finished_only,
+                           command=command, progress=err.is_terminal)
+    except ReportError as e:
+        err.print(f"[bold red]error:[/] {e}", highlight=False, soft_wrap=True)
+        return 2
+    done = sum(r.state == "done" for r in rep.runs)
+    err.print(f"{len(rep.runs)} run(s) ({done} done), {len(rep.methods)} method(s), "
+              f"{len(rep.issues)} missing/unfinished entr{'y' if len(rep.issues) == 1 else 'ies'}", highlight=False)
+    for i in rep.issues[:20]:
+        err.print(f"  [yellow]missing[/] {i.where}: {i.why}", highlight=False, soft_wrap=True)
+    if len(rep.issues) > 20:
+        err.print(f"  ... and {len(rep.issues) - 20} more (report.md, missing.csv)", highlight=False)
+    err.print(f"wrote {rep.files['report']}", highlight=False)
+    for k, p in rep.files.items():
+        if k != "report":
+            err.print(f"      {p}", highlight=False)
+    return 1 if args.strict and rep.issues else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
