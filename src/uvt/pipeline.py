@@ -2,8 +2,8 @@
 
 Each stage is cached by ``uvt.cache`` (key = its config subtree + upstream keys + code version), so a
 multirun ablation reuses upstream work. ``run(cfg)`` takes the composed config as plain values and
-never reads Hydra globals; it writes ``<run dir>/metrics.json`` with the final metrics and the keys
-of the stages it used.
+reads no Hydra globals but the run mode (``uvt.stages.check_launch`` refuses a local multirun with
+DDP); it writes ``<run dir>/metrics.json`` with the final metrics and the keys of the stages it used.
 """
 
 from __future__ import annotations
@@ -155,6 +155,7 @@ def quiet_lightning() -> None:
 def run(cfg: DictConfig) -> dict:
     """Run every stage up to ``cfg.run_until``; return (and write) the run's metrics."""
     quiet_lightning()
+    cfg = S.rank_config(cfg)  # DDP/multirun checks; DDP ranks > 0 take upstream stages from the cache
     if cfg.get("num_threads"):
         import torch
 
@@ -176,7 +177,6 @@ def run(cfg: DictConfig) -> dict:
         ctx.results[name] = res
         log.info("stage %-8s %s %s (%.1fs)", name, res.key, "cache hit" if res.hit else "computed", res.seconds)
     results = list(ctx.results.values())
-    print_stage_table(results)
     summary = {
         "run_name": cfg.run_name,
         "seed": int(cfg.seed),
@@ -184,6 +184,9 @@ def run(cfg: DictConfig) -> dict:
                    for r in results},
         "metrics": {f"{r.name}/{k}": v for r in results for k, v in r.metrics.items()},
     }
+    if not S.is_global_zero():  # DDP ranks > 0 ran the same stages: rank 0 alone prints and writes
+        return summary
+    print_stage_table(results)
     table = summary["metrics"].get("policy/eval_table")
     if table and Path(table).is_file():
         print(f"\nevaluation ({table}):\n" + Path(table).read_text())

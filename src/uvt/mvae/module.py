@@ -97,12 +97,14 @@ class MVAEModule(L.LightningModule):
     def validation_step(self, batch, batch_idx):
         parts = self.compute_losses(batch, sample=False)
         bs = batch["actions"].shape[0]
+        # sync_dist: under DDP each rank sees a shard of the validation set; the epoch value (what
+        # ModelCheckpoint monitors) must be the mean over all ranks, the same on every rank.
         self.log_dict({"val/action_l1": parts["roundtrip_action_l1"], "val/code_acc": parts["code_acc"],
                        "val/code_ce": parts["code_ce"], "val/kl": parts["kl"]},
-                      prog_bar=True, on_epoch=True, batch_size=bs)
-        self.log("val/active_dims", float(active_dims(parts["mu"])), on_epoch=True, batch_size=bs)
+                      prog_bar=True, on_epoch=True, batch_size=bs, sync_dist=True)
+        self.log("val/active_dims", float(active_dims(parts["mu"])), on_epoch=True, batch_size=bs, sync_dist=True)
         self.log_dict({"val/alpha_a": self.model.alpha_a, "val/alpha_z": self.model.alpha_z}, on_epoch=True,
-                      batch_size=bs)
+                      batch_size=bs, sync_dist=True)
 
     def configure_optimizers(self):
         o = self.optim_cfg

@@ -8,6 +8,7 @@ its normalisation without any other file (``uvt.policy.load_policy``).
 from __future__ import annotations
 
 import copy
+import logging
 import math
 from typing import Any
 
@@ -22,6 +23,8 @@ from uvt.policy.backbones.base import BackboneOutput
 from uvt.policy.optim import build_optimizer
 from uvt.policy.targets.base import action_weights, masked_mean
 from uvt.policy.tokenizer import InstructionTokenizer
+
+log = logging.getLogger(__name__)
 
 # Config keys that are not constructor arguments of the class named by `_target_`.
 BACKBONE_EXTRA = ("tokenizer", "name")
@@ -136,6 +139,15 @@ class VLAModule(L.LightningModule):
             self.log(f"train/{k}", v, prog_bar=(k == "loss"), batch_size=B)
         return terms["loss"]
 
+    def on_train_start(self) -> None:
+        # One line per rank: under DDP each rank trains on its own shard (Lightning's distributed sampler).
+        t = self.trainer
+        loader = t.train_dataloader
+        sampler = getattr(loader, "sampler", None)
+        log.info("policy fit: rank %d of %d (%s), sampler %s, %s batches per epoch on this rank, run dir %s",
+                 t.global_rank, t.world_size, type(t.strategy).__name__, type(sampler).__name__,
+                 len(loader) if hasattr(loader, "__len__") else "?", t.default_root_dir)
+
     def on_validation_epoch_start(self) -> None:
         # Fixed noise for flow sampling, so validation numbers are comparable across epochs.
         self._val_generator = torch.Generator(device=self.device).manual_seed(self.seed)
@@ -146,8 +158,9 @@ class VLAModule(L.LightningModule):
         # Decoded-action L1 in normalised units: the one number comparable across targets.
         terms["action_l1"] = masked_mean((pred.float() - actions).abs(), action_weights(batch))
         B = batch["actions"].shape[0]
+        # sync_dist: under DDP the epoch value is the mean over every rank's shard, the same on all ranks.
         for k, v in terms.items():
-            self.log(f"val/{k}", v, prog_bar=(k in ("loss", "action_l1")), batch_size=B)
+            self.log(f"val/{k}", v, prog_bar=(k in ("loss", "action_l1")), batch_size=B, sync_dist=True)
 
     def configure_optimizers(self):
         total = self.optim_cfg.get("total_steps") or self.trainer.estimated_stepping_batches
