@@ -10,15 +10,21 @@ defaults:
   - target: uvt
   - eval: standard
   - trainer: cpu
+  - logger: csv
   - hydra: default
   - _self_
+  - benchmark: null         # sweeps select benchmark/default (the benchmark scale); after _self_ to override it
 
 run_name: default          # run dir = ${paths.output_dir}/${run_name}; the same name resumes
 seed: 0
+upstream_seed: null        # seed of the LAM and MVAE stages (null: seed); the benchmark fixes it to 0 so policy seeds share them
 run_until: policy          # last stage to run: demos | lam | codes | mvae | targets | policy
 force: []                  # stage names to recompute even when cached
 num_threads: null          # torch CPU threads (null: torch's default, one per core)
 resume: auto               # auto: continue <run dir>/checkpoints/last.ckpt if present | true: require it | false: start over
+dry_run: false             # print the job's state (done | partial | failed | todo) and stop; with -m: every job's (docs/sweeps.md)
+rerun: false               # -m: run jobs again that finished with the same config (they are skipped otherwise)
+objective: null            # a metrics key the job returns to an optimising sweeper (Optuna), e.g. policy/eval/single_arm/success
 
 policy:
   max_steps: 3000

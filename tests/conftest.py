@@ -3,6 +3,8 @@ import os
 import pytest
 import torch
 
+import uvt  # noqa: F401  (registers the `uvt.cwd` config resolver that composed configs use)
+
 # Tests must be deterministic and must not compete for the 2 cores with themselves.
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")

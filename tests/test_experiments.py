@@ -54,3 +54,21 @@ def test_fast_dev_run_never_shares_a_cache_key_with_a_real_run():
     dev = _compose(["+experiment=uvt_pi05", "+trainer.fast_dev_run=true"])
     assert lam_config(real) != lam_config(dev) and mvae_config(real) != mvae_config(dev)
     assert "fast_dev_run" not in lam_config(real)   # unset, the keys of existing caches are unchanged
+
+
+def test_benchmark_policy_seeds_share_one_lam_and_mvae():
+    from uvt.sweep import register_sweeps
+
+    register_sweeps(ROOT / "sweeps")
+    bench = [_compose(["+sweep=target_ablation", "variant=uvt", f"seed={s}"]) for s in (0, 1)]
+    assert lam_config(bench[0]) == lam_config(bench[1]) and mvae_config(bench[0]) == mvae_config(bench[1])
+    plain = [_compose(["+experiment=uvt_pi05", f"seed={s}"]) for s in (0, 1)]   # upstream_seed: null
+    assert mvae_config(plain[0]) != mvae_config(plain[1])
+
+
+def test_multirun_with_default_paths_lands_under_the_working_directory(tmp_path):
+    env = {**os.environ, "UVT_CACHE": str(tmp_path / "cache")}
+    cmd = [sys.executable, str(ROOT / "train.py"), "-m", "+sweep=gamma", "dry_run=true"]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert str(tmp_path / "outputs" / "sweeps" / "gamma") in proc.stdout

@@ -14,4 +14,10 @@ job:
       # Keys that do not change a job's result stay out of its directory name (a path value would
       # even nest directories), so a relaunch with other threads/paths still finds and resumes the job.
       exclude_keys: [run_name, +experiment, experiment, +sweep, sweep, force, resume, num_threads,
-                     paths.output_dir, paths.cache_dir, paths.root_dir]
+                     paths.output_dir, paths.cache_dir, paths.root_dir, dry_run, rerun,
+                     trainer.enable_progress_bar, eval.progress, eval.workers, data.workers]
+# Multirun bookkeeping (uvt.sweep, docs/sweeps.md): the table of every job at the end of a sweep,
+# <sweep dir>/summary.json, and exit status 1 when a job failed (after all of them ran).
+callbacks:
+  uvt_sweep:
+    _target_: uvt.sweep.SweepCallback

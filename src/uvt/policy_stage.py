@@ -16,6 +16,7 @@ import time
 import lightning as L
 from omegaconf import DictConfig
 
+from uvt import loggers as LG
 from uvt import stages as S
 from uvt.cache import stage_key
 
@@ -74,12 +75,14 @@ def run_policy(ctx):
     if stale and resume is True:
         raise ValueError(f"resume=true but {ckpt_dir} belongs to another policy config (key "
                          f"{key_file.read_text().strip()} != {key}); use another run_name or resume=auto")
-    if (resume is False or stale) and ckpt_dir.exists():
-        if stale:
-            log.warning("%s holds checkpoints of another config: starting the policy over", ckpt_dir)
-        shutil.rmtree(ckpt_dir)
-    ckpt_dir.mkdir(parents=True, exist_ok=True)
-    key_file.write_text(key)
+    # Under DDP only rank 0 clears and claims the checkpoint dir: other ranks read the same files.
+    if S.is_global_zero():
+        if (resume is False or stale) and ckpt_dir.exists():
+            if stale:
+                log.warning("%s holds checkpoints of another config: starting the policy over", ckpt_dir)
+            shutil.rmtree(ckpt_dir)
+        ckpt_dir.mkdir(parents=True, exist_ok=True)
+        key_file.write_text(key)
     ckpt_path = str(last) if resume in ("auto", True) and last.is_file() else None
     if resume is True and ckpt_path is None:
         raise FileNotFoundError(f"resume=true but there is no {last}; run without resume to start fresh")
@@ -99,19 +102,31 @@ def run_policy(ctx):
         # Lightning's EMA of the weights; use_buffers=False keeps the normalisation statistics exact.
         extra.append(L.pytorch.callbacks.EMAWeightAveraging(decay=float(p.ema_decay), use_buffers=False))
     kw = S.trainer_kwargs(cfg)
-    trainer = L.Trainer(**kw, max_steps=int(p.max_steps), val_check_interval=int(p.val_every),
-                        check_val_every_n_epoch=None, limit_val_batches=p.get("limit_val_batches"),
-                        callbacks=[checkpoint, *extra], default_root_dir=str(run_dir),
-                        logger=L.pytorch.loggers.CSVLogger(str(run_dir), name="logs", version=""),
-                        num_sanity_val_steps=0, enable_model_summary=False)
-    if ckpt_path:
-        log.info("resuming the policy from %s", ckpt_path)
-    trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
-    trainer.save_checkpoint(run_dir / FINAL)
-    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(("val/", "eval/"))}
-    metrics["steps"] = int(trainer.global_step)
-    if rollout is not None and rollout.last_eval_step is not None:
-        metrics["eval_history"] = {str(k): v for k, v in sorted(rollout.history.items())}
-        table = run_dir / "eval" / f"results_{rollout.last_eval_step}.md"
-        metrics["eval_table"] = str(table)
+    # Logging (uvt.loggers, docs/logging.md): CSV in <run dir>/logs always, wandb with logger=wandb;
+    # a resumed run continues both. The progress display replaces Lightning's default bar.
+    lcfg = LG.logger_config(cfg)
+    kw.setdefault("log_every_n_steps", int(lcfg["log_every_n_steps"]))
+    if kw.get("enable_progress_bar", True):
+        extra.append(LG.progress_bar(lcfg, int(p.max_steps)))
+    logging_ = LG.policy_loggers(cfg, run_dir, lcfg, resuming=ckpt_path is not None, meta=LG.run_meta(ctx, key))
+    ok = False
+    metrics: dict = {}
+    try:
+        trainer = L.Trainer(**kw, max_steps=int(p.max_steps), val_check_interval=int(p.val_every),
+                            check_val_every_n_epoch=None, limit_val_batches=p.get("limit_val_batches"),
+                            callbacks=[checkpoint, *extra, *logging_.callbacks], default_root_dir=str(run_dir),
+                            logger=logging_.loggers, num_sanity_val_steps=0, enable_model_summary=False)
+        if ckpt_path:
+            log.info("resuming the policy from %s", ckpt_path)
+        trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
+        trainer.save_checkpoint(run_dir / FINAL)
+        metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(("val/", "eval/"))}
+        metrics["steps"] = int(trainer.global_step)
+        if rollout is not None and rollout.last_eval_step is not None:
+            metrics["eval_history"] = {str(k): v for k, v in sorted(rollout.history.items())}
+            table = run_dir / "eval" / f"results_{rollout.last_eval_step}.md"
+            metrics["eval_table"] = str(table)
+        ok = True
+    finally:
+        logging_.finish(metrics, ok=ok)
     return StageResult("policy", key, run_dir / FINAL, False, time.time() - t0, metrics)

@@ -358,8 +358,16 @@ def _dev_run(cfg: DictConfig) -> dict:
     return {"fast_dev_run": dev} if dev else {}
 
 
+def upstream_seed(cfg: DictConfig) -> int:
+    """Seed of the LAM and MVAE stages: ``upstream_seed``, or the run's ``seed`` when it is null. The
+    benchmark fixes it, so that policy seeds vary the policy alone and share one LAM and one MVAE (the
+    paper trains the MVAE once on the demonstrations)."""
+    s = cfg.get("upstream_seed")
+    return int(cfg.seed if s is None else s)
+
+
 def lam_config(cfg: DictConfig) -> dict:
-    return {"lam": plain(cfg.lam), "frame_gap": int(cfg.data.frame_gap), "seed": int(cfg.seed), **_dev_run(cfg)}
+    return {"lam": plain(cfg.lam), "frame_gap": int(cfg.data.frame_gap), "seed": upstream_seed(cfg), **_dev_run(cfg)}
 
 
 def build_lam(cfg: DictConfig, out: Path, demos_dir: Path) -> dict:
@@ -367,7 +375,7 @@ def build_lam(cfg: DictConfig, out: Path, demos_dir: Path) -> dict:
 
     dm = datamodule(cfg, demos_dir, batch_size=int(cfg.lam.batch_size))
     _, metrics = train_lam(plain(cfg.lam), dm.train_dataloader(), dm.val_dataloader(),
-                           max_steps=int(cfg.lam.max_steps), out_dir=out, seed=int(cfg.seed),
+                           max_steps=int(cfg.lam.max_steps), out_dir=out, seed=upstream_seed(cfg),
                            trainer_kwargs=trainer_kwargs(cfg, single_process=True))
     return metrics
 
@@ -405,7 +413,7 @@ def mvae_config(cfg: DictConfig) -> dict:
         m["chunk"] = int(cfg.data.chunk)
     if m.get("codes_file"):  # a user's file: its content decides the key, not its path
         m["codes_file_sha"] = hashlib.sha256(Path(m["codes_file"]).read_bytes()).hexdigest()[:16]
-    return {"mvae": m, "seed": int(cfg.seed), **_dev_run(cfg)}
+    return {"mvae": m, "seed": upstream_seed(cfg), **_dev_run(cfg)}
 
 
 def mvae_pairs(cfg: DictConfig, dm, codes_file: Path | None, split: str | None):
@@ -418,10 +426,10 @@ def mvae_pairs(cfg: DictConfig, dm, codes_file: Path | None, split: str | None):
 
     m = cfg.mvae
     if m.source == "synthetic":
-        pairs = synthetic_pairs(seed=int(cfg.seed), **plain(m.synthetic))
+        pairs = synthetic_pairs(seed=upstream_seed(cfg), **plain(m.synthetic))
         if split is None:
             return pairs
-        train, val = pairs.split_by_demo(float(m.val_fraction), int(cfg.seed))
+        train, val = pairs.split_by_demo(float(m.val_fraction), upstream_seed(cfg))
         return train if split == "train" else val
     if m.source != "dataset":
         raise ValueError(f"mvae.source={m.source!r}; valid: ['dataset', 'synthetic']")
@@ -449,7 +457,7 @@ def build_mvae(cfg: DictConfig, out: Path, demos_dir: Path | None, codes_file: P
     stats = None if dm is None else dm.norm_stats["action"]
     module, metrics = train_mvae(train, val, plain(m.model), plain(m.loss), plain(m.optim),
                                  batch_size=int(m.batch_size), max_steps=int(m.max_steps), out_dir=out,
-                                 seed=int(cfg.seed), trainer_kwargs=trainer_kwargs(cfg, single_process=True),
+                                 seed=upstream_seed(cfg), trainer_kwargs=trainer_kwargs(cfg, single_process=True),
                                  val_every=int(m.val_every),
                                  action_stats=stats)
     save_artifact(out, module, metrics)
