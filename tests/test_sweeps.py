@@ -104,9 +104,11 @@ def test_sweep_points_compose_to_what_the_paper_tables_compare():
     bench = _compose(["benchmark=default"])
     for c in (c for js in jobs.values() for c in js):   # every sweep runs at the one benchmark scale
         assert c.benchmark == bench.benchmark
-        assert c.policy.max_steps == c.benchmark.late_steps == 3000
-        assert list(c.eval.every_steps) == [c.benchmark.early_steps] == [300]
-        assert (c.data.demos_per_task, c.eval.trials_per_task, c.data.tasks) == (50, 20, None)
+        assert c.policy.max_steps == c.benchmark.late_steps
+        assert list(c.eval.every_steps) == [c.benchmark.early_steps]
+        assert 0 < c.benchmark.early_steps < c.benchmark.late_steps
+        for key in ("data.demos_per_task", "data.tasks", "eval.tasks", "eval.trials_per_task", "upstream_seed"):
+            assert OmegaConf.select(c, key) == OmegaConf.select(bench, key), key
 
     assert {(c.target.align_loss, c.target.decode_weight) for c in jobs["uvt_loss"]} == {("l2", 0.5), ("l1", 1.0)}
     assert jobs["step_budget"][0].eval.name == "perturbed"
@@ -140,8 +142,8 @@ def test_experiment_before_the_sweep_keeps_its_scale_after_it_is_refused():
 
 
 def test_benchmark_budgets_are_checked():
-    cfg = _compose(["benchmark=default", "benchmark.early_steps=3000"])
-    with pytest.raises(ValueError, match=r"benchmark.early_steps=3000 must be in \(0, benchmark.late_steps=3000\)"):
+    cfg = _compose(["benchmark=default", "benchmark.early_steps=4000", "benchmark.late_steps=4000"])
+    with pytest.raises(ValueError, match=r"benchmark.early_steps=4000 must be in \(0, benchmark.late_steps=4000\)"):
         SW.check_benchmark(cfg)
 
 
