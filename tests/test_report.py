@@ -349,3 +349,16 @@ def test_report_on_a_real_two_seed_smoke_sweep(real_sweep):
     assert (out / "success_vs_step.png").stat().st_size > 5000
     assert "| flow_matching | uvt | univla_like | 0 1 | " in md
     assert not math.isnan(float(summ[0]["mean"]))
+
+
+def test_a_job_dir_with_only_hydra_config_is_listed_as_never_started(tmp_path):
+    # what `dry_run=true` leaves: Hydra's .hydra/ and nothing else
+    from uvt.report.runs import Run, _check
+
+    run = Run(path=tmp_path / "seed=0,variant=action", config=None)
+    run.path.mkdir()
+    assert run.state == "not started"
+    _check(run)
+    assert any("never started" in i.why for i in run.issues)
+    (run.path / "checkpoints").mkdir()   # a killed training run is unfinished, not unstarted
+    assert run.state == "unfinished"

@@ -68,7 +68,11 @@ class Run:
         s = (self.status or {}).get("state")
         if s:
             return str(s)
-        return "done" if self.metrics is not None else "unfinished"
+        if self.metrics is not None:
+            return "done"
+        # Hydra's config alone (e.g. left by `dry_run=true`): the job never trained.
+        started = bool(self.evals) or (self.path / "checkpoints").exists()
+        return "unfinished" if started else "not started"
 
     @property
     def seed(self) -> int | None:
@@ -315,6 +319,8 @@ def _check(run: Run) -> None:
             run.issues.append(Issue(where, "status.json says done but there is no metrics.json", "state"))
         elif state != "done":
             run.issues.append(Issue(where, f"status.json: state {state!r}{_status_detail(run.status)}", "state"))
+    elif run.metrics is None and state == "not started":
+        run.issues.append(Issue(where, "never started (only Hydra's config, e.g. left by a dry run)", "state"))
     elif run.metrics is None:
         run.issues.append(Issue(where, "no metrics.json (not finished: killed, crashed or still running; "
                                        "no status.json to tell which)", "state"))
