@@ -14,6 +14,11 @@ defaults:
   - override /eval: perturbed
   - _self_
 run_name: step_budget
+# The perturbed evaluation is 7 conditions (none + 6 perturbations) x 3 tasks: 4 trials each keep it at 84
+# episodes per budget (x 3 seeds = 12 per cell). The plain numbers at the benchmark's 10 trials come from
+# target_ablation, whose action and uvt points are this sweep's policies.
+eval:
+  trials_per_task: 4
 # what every job of this sweep stands for (uvt.sweep.check_choices refuses a job that lost one)
 sweep: {name: step_budget, backbone: tiny_qwen, head: regression, eval: perturbed}
 hydra:

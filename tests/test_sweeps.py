@@ -108,10 +108,13 @@ def test_sweep_points_compose_to_what_the_paper_tables_compare():
         assert list(c.eval.every_steps) == [c.benchmark.early_steps]
         assert 0 < c.benchmark.early_steps < c.benchmark.late_steps
         for key in ("data.demos_per_task", "data.tasks", "eval.tasks", "eval.trials_per_task", "upstream_seed"):
+            if key == "eval.trials_per_task" and c.run_name == "step_budget":
+                continue   # its perturbed evaluation (7 conditions) runs fewer trials, checked below
             assert OmegaConf.select(c, key) == OmegaConf.select(bench, key), key
 
     assert {(c.target.align_loss, c.target.decode_weight) for c in jobs["uvt_loss"]} == {("l2", 0.5), ("l1", 1.0)}
     assert jobs["step_budget"][0].eval.name == "perturbed"
+    assert 0 < jobs["step_budget"][0].eval.trials_per_task < bench.eval.trials_per_task
     assert all(c.target.name == "uvt" and c.head.name == "regression" for s in ("gamma", "latent_dim")
                for c in jobs[s])
     assert sorted(map(sorted, points["step_budget"])) == sorted(
