@@ -38,6 +38,8 @@ from lightning.pytorch.loggers import CSVLogger, Logger, WandbLogger
 from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 from lightning.pytorch.utilities import rank_zero_only
 
+from uvt.fileio import write_text_atomic
+
 log = logging.getLogger(__name__)
 
 # conf/logger/csv.yaml, for configs composed without the logger group
@@ -264,9 +266,7 @@ def wandb_run_id(run_dir: Path, resuming: bool) -> str:
     # wandb's own format (8 of [a-z0-9]); generated here so the id is on disk before wandb starts
     run_id = "".join(secrets.choice(string.ascii_lowercase + string.digits) for _ in range(8))
     if rank_zero_only.rank == 0:
-        tmp = f.with_suffix(f".{os.getpid()}")
-        tmp.write_text(run_id + "\n")
-        os.replace(tmp, f)
+        write_text_atomic(f, run_id + "\n")
     return run_id
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,6 +20,7 @@ from omegaconf import DictConfig
 
 from uvt import stages as S
 from uvt.cache import ArtifactCache, cached_stage, stage_key
+from uvt.fileio import write_text_atomic
 
 log = logging.getLogger(__name__)
 
@@ -191,8 +191,6 @@ def run(cfg: DictConfig) -> dict:
     if table and Path(table).is_file():
         print(f"\nevaluation ({table}):\n" + Path(table).read_text())
     print(f"outputs: {run_dir}")
-    tmp = run_dir / f".metrics.json.{os.getpid()}"
-    tmp.write_text(json.dumps(summary, indent=2, default=float))
-    os.replace(tmp, run_dir / "metrics.json")
+    write_text_atomic(run_dir / "metrics.json", json.dumps(summary, indent=2, default=float))
     log.info("metrics: %s", run_dir / "metrics.json")
     return summary

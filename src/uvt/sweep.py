@@ -41,6 +41,8 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from uvt.fileio import write_text_atomic
+
 log = logging.getLogger(__name__)
 
 STATUS_FILE = "status.json"
@@ -177,9 +179,7 @@ def write_status(run_dir: str | os.PathLike, status: Mapping) -> None:
     """Write ``<run_dir>/status.json`` atomically (a reader never sees half a file)."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    tmp = run_dir / f".{STATUS_FILE}.{os.getpid()}"
-    tmp.write_text(json.dumps(dict(status), indent=2, default=str))
-    os.replace(tmp, run_dir / STATUS_FILE)
+    write_text_atomic(run_dir / STATUS_FILE, json.dumps(dict(status), indent=2, default=str))
 
 
 @dataclass(frozen=True)
@@ -321,9 +321,7 @@ class JobInfo:
         d.mkdir(parents=True, exist_ok=True)
         rec = {"num": self.num, "job": self.name, "overrides": self.overrides, "run_dir": str(self.run_dir),
                "outcome": outcome, "time": _now(), **fields}
-        tmp = d / f".{self.num}.json.{os.getpid()}"
-        tmp.write_text(json.dumps(rec, indent=2, default=str))
-        os.replace(tmp, d / f"{self.num}.json")
+        write_text_atomic(d / f"{self.num}.json", json.dumps(rec, indent=2, default=str))
 
 
 def headline(metrics: Mapping | None) -> dict:
@@ -625,9 +623,7 @@ class SweepCallback(_HydraCallback):
             return
         summary = {"sweep_dir": str(sweep_dir), "started": self.started, "finished": _now(), "counts": counts,
                    "jobs": records}
-        tmp = sweep_dir / f".{SUMMARY_FILE}.{os.getpid()}"
-        tmp.write_text(json.dumps(summary, indent=2, default=str))
-        os.replace(tmp, sweep_dir / SUMMARY_FILE)
+        write_text_atomic(sweep_dir / SUMMARY_FILE, json.dumps(summary, indent=2, default=str))
         failed, changed = counts.get(FAILED, 0), counts.get(CHANGED, 0)
         if failed:
             log.error("%d of %d jobs failed (their status.json has the error and traceback); the others ran",

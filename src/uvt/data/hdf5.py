@@ -23,6 +23,7 @@ import h5py
 import numpy as np
 
 from uvt.data.keymap import KeyMap, axis_angle_to_quat, make_key_map
+from uvt.fileio import write_text_atomic
 
 log = logging.getLogger(__name__)
 
@@ -63,15 +64,6 @@ def split_demos(names: list[str], train_fraction: float, seed: int) -> tuple[lis
     train = [nm for i, nm in enumerate(names) if i not in valid_idx]
     valid = [nm for i, nm in enumerate(names) if i in valid_idx]
     return train, valid
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + TMP_SUFFIX)
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def _fsync(path: Path) -> None:
@@ -168,7 +160,7 @@ class DemoWriter:
             self._resume()
         else:
             self.part.mkdir(parents=True)
-            _atomic_write_text(self.part / _META, json.dumps(self.meta))
+            write_text_atomic(self.part / _META, json.dumps(self.meta))
             self._demos: dict[int, Path] = {}
             self._failures: dict[int, int] = {}
 
@@ -233,7 +225,7 @@ class DemoWriter:
 
     def add_failure(self, attempt: int, seed: int) -> None:
         attempt = self._check_attempt(attempt)
-        _atomic_write_text(self.part / f"attempt_{attempt:06d}.failed.json",
+        write_text_atomic(self.part / f"attempt_{attempt:06d}.failed.json",
                            json.dumps({"attempt": attempt, "seed": int(seed)}))
         self._failures[attempt] = int(seed)
 
