@@ -302,6 +302,10 @@ def test_relaunch_skips_finished_jobs_and_resumes_a_killed_one(multirun):
     assert after["finished"] == before["finished"] and after["attempt"] == 1     # untouched
     resumed = json.loads((killed / SW.STATUS_FILE).read_text())
     assert resumed["state"] == "done" and resumed["attempt"] == 2 and (killed / "policy.ckpt").is_file()
+    # the resumed job's time adds to the attempt it continued; what ran it is recorded
+    assert resumed["total_seconds"] == pytest.approx(st["total_seconds"] + resumed["seconds"], abs=0.11)
+    assert resumed["machine"]["cores"] >= 1 and resumed["machine"]["gpu"] == "none"
+    assert after["total_seconds"] == before["total_seconds"] == before["seconds"]
     assert json.loads((dirs["0.5", "bogus"] / SW.STATUS_FILE).read_text())["attempt"] == 2
 
 

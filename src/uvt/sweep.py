@@ -42,6 +42,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from uvt.fileio import write_text_atomic
+from uvt.machine import machine_info
 
 log = logging.getLogger(__name__)
 
@@ -415,6 +416,9 @@ def run_job(cfg: DictConfig, runner: Callable[[DictConfig], dict] | None = None)
 
 def _run_locked(cfg, runner, job: JobInfo, run_dir: Path, cfg_hash: str, conf: dict, state: JobState) -> Any:
     prev = state.status or {}
+    # time of the earlier attempts this one resumes (a killed attempt recorded none); total_seconds sums them
+    resumes = prev.get("state") in (RUNNING, FAILED) and not state.changed
+    earlier = float(prev.get("total_seconds", prev.get("seconds")) or 0.0) if resumes else 0.0
     t0 = time.time()
     status = {"state": RUNNING, "run_dir": str(run_dir), "job": job.name, "job_num": job.num,
               "overrides": job.overrides, "config_hash": cfg_hash, "started": _now(), "finished": None,
@@ -433,6 +437,7 @@ def _run_locked(cfg, runner, job: JobInfo, run_dir: Path, cfg_hash: str, conf: d
         error = f"{type(e).__name__}: {e}".strip()
         status.update(state=FAILED, finished=_now(), seconds=round(time.time() - t0, 1), error=error,
                       traceback="\n".join(tb.rstrip().splitlines()[-30:]))
+        status.update(total_seconds=round(earlier + status["seconds"], 1), machine=machine_info())
         write_status(run_dir, status)
         job.record(FAILED, error=error, seconds=status["seconds"])
         if not job.multirun or not isinstance(e, Exception) or cfg.get("objective"):
@@ -443,6 +448,7 @@ def _run_locked(cfg, runner, job: JobInfo, run_dir: Path, cfg_hash: str, conf: d
         return None
     metrics = (summary or {}).get("metrics") if isinstance(summary, Mapping) else None
     status.update(state=DONE, finished=_now(), seconds=round(time.time() - t0, 1), metrics=headline(metrics))
+    status.update(total_seconds=round(earlier + status["seconds"], 1), machine=machine_info())
     write_status(run_dir, status)
     job.record(DONE, seconds=status["seconds"], **headline(metrics))
     return _objective(cfg, metrics) if cfg.get("objective") else summary

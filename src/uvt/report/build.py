@@ -32,6 +32,10 @@ class Report:
     extras: list[str]
     methods: list[str]
     labels: dict[str, dict] = field(default_factory=dict)
+    # the Markdown tables of report.md, for pages that embed them (uvt.report.results):
+    # "III": [(suite, md)], "I": [(suite, perturbation, md)], "perturbation": [(suite, md)]
+    tables: dict[str, list[tuple]] = field(default_factory=dict)
+    steps: dict[str, list[int]] = field(default_factory=dict)          # suite -> evaluated steps
 
 
 def _rel(p: Path | str, base: Path) -> str:
@@ -72,8 +76,10 @@ def build_report(dirs: list[str | Path], out: str | Path | None = None, ignore: 
     labels = {r.method: r.label for r in used}
     methods = sorted(labels, key=lambda m: method_sort_key(labels[m], extras))
     summary = order_summary(summarize(rows, extras), labels, extras)
-    files = _write(out, dirs, runs, used, rows, summary, issues, extras, methods, labels, grid_sizes, command)
-    return Report(out, files, runs, issues, summary, rows, extras, methods, labels)
+    tables: dict[str, list[tuple]] = {}
+    files = _write(out, dirs, runs, used, rows, summary, issues, extras, methods, labels, grid_sizes, command, tables)
+    steps = _suite_layout(rows, used)[2]
+    return Report(out, files, runs, issues, summary, rows, extras, methods, labels, tables, steps)
 
 
 def _load_all(run_dirs: list[Path], progress: bool) -> list[Run]:
@@ -109,7 +115,7 @@ def _suite_layout(rows: list[dict], used: list[Run]) -> tuple[list[str], dict[st
 
 def _write(out: Path, dirs: list[Path], runs: list[Run], used: list[Run], rows: list[dict], summary: list[dict],
            issues: list[Issue], extras: list[str], methods: list[str], labels: dict[str, dict],
-           grid_sizes: dict[Path, int], command: str | None) -> dict[str, Path]:
+           grid_sizes: dict[Path, int], command: str | None, tables: dict[str, list[tuple]]) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     base = Path(os.path.commonpath([str(d.resolve()) for d in dirs]))
     index = {(r["method"], r["perturbation"], r["suite"], r["task"], r["step"]): r for r in summary}
@@ -151,6 +157,9 @@ def _write(out: Path, dirs: list[Path], runs: list[Run], used: list[Run], rows: 
                 cols, rs = R.table_csv_rows(t1, extras, tasks[s], steps[s], "I", s, p)
                 t1_cols += [c for c in cols if c not in t1_cols]
                 t1_rows += rs
+    tables["III"], tables["I"] = md_t3, md_t1
+    tables["perturbation"] = [(s, R.perturbation_markdown(index, methods, labels, extras, s, perts[s], steps[s]))
+                              for s in suites if any(p != NO_PERTURBATION for p in perts[s])]
     files["table_III"] = R.write_csv(out / "table_III.csv", t3_cols or ["table"], t3_rows)
     files["table_I"] = R.write_csv(out / "table_I.csv", t1_cols or ["table"], t1_rows)
 

@@ -1,0 +1,140 @@
+# The sections of docs/results.md, in order. Regenerate the page with
+#   python -m uvt.report.results
+# (docs/report.md, "The results page"). Text here is prose: every number on the page is read from the
+# runs' files (metrics.json, status.json, eval/results_<step>.csv, analysis/*.json). Paths are relative to
+# the repository root; each report section writes its full report under docs/results/<id>/.
+title: Results
+out: docs/results.md
+files_dir: results
+text: >-
+  What the paper's experiments look like at the scale this 2-core CPU affords: tiny models of the real
+  architectures (uvt.policy.backbones) trained on scripted robosuite demonstrations (docs/sim.md), the
+  benchmark scale of conf/benchmark/default.yaml. These are not LIBERO numbers and not pretrained VLAs;
+  they answer the paper's questions (does u_t help, which LAM, which loss) on the data we can make.
+  Each sweep is resumable: the same command continues it, and this page can be regenerated at any
+  point (unfinished sweeps show what they have and list what is missing).
+
+sections:
+  - id: default_run
+    kind: run
+    title: Default run
+    dir: docs/results/default_run
+    commands:
+      - python train.py +experiment=uvt_pi05
+    text: >-
+      The README's main command (flow-matching UVT, tiny PaliGemma backbone, all five single-arm tasks)
+      on a fresh clone with an empty cache, in the environment scripts/setup.sh makes. Its metrics.json
+      and evaluation table are kept here. The stages ran once each (a second run takes every upstream
+      stage from the cache); the policy stage includes the rollout evaluation. This is a smoke-scale
+      default, not a benchmark number.
+
+  - id: calibration
+    kind: report
+    title: Calibration
+    dirs: [outputs/calib_vla_adapter_5x50]
+    tables: [I]
+    commands:
+      - >-
+        python train.py +experiment=vla_adapter num_threads=1 run_name=calib_vla_adapter_5x50
+        policy.max_steps=4000 'eval.every_steps=[1000,2000]' eval.trials_per_task=10
+    text: >-
+      The benchmark scale (conf/benchmark/default.yaml, used by every sweep) was chosen so that the
+      action-only baseline sits between 20 % and 80 % at the early budget and clearly higher at the late
+      one, as VLA-Adapter does on LIBERO (79.7 % at 10k steps, 94.6 % at 100k). This run trained the
+      VLA-Adapter-like policy (tiny Qwen2 backbone, bridge-attention regression head, target=action) on
+      all five single-arm tasks × 50 scripted demos (64 px, agentview and wrist cameras) and evaluated
+      every task at three budgets. PickPlaceCan and NutAssemblyRound stayed at zero at every budget,
+      Lift and Door were learned and improved with steps, Stack was barely solved. Hence the benchmark:
+      train on all five tasks (the hard ones stay in the data, as LIBERO suites mix easy and hard
+      tasks), evaluate on Lift, Stack and Door, early budget 1000 and late budget 4000 steps (1 : 4
+      instead of the paper's 1 : 10, which this CPU cannot afford), 10 trials per task and 3 seeds.
+      The two unevaluated tasks also have the longest horizons, which a failing policy always runs to
+      the end: dropping them halves the evaluation time. Both budgets come from one run (evaluation at
+      1000 on the way to 4000), so the early number is taken mid-schedule (docs/sweeps.md).
+
+  - id: target_ablation
+    kind: report
+    title: "Table III analogue: what the VLA predicts (target_ablation)"
+    dirs: [outputs/sweeps/target_ablation]
+    tables: [III]
+    commands:
+      - python train.py -m +sweep=target_ablation
+    compare:
+      baseline: {target: action}
+      against: [{target: uvt}, {target: two_head}]
+      tasks: ["(suite)"]
+    text: >-
+      The paper's LAM-regularisation ablation (its Table III, VLA-Adapter on LIBERO-Spatial): the
+      VLA-Adapter-like policy (tiny Qwen2, regression head) trained on the action chunk, on the action
+      chunk plus an auxiliary head predicting each LAM's code (two_head, with the UniVLA-like and the
+      Villa-X-like LAM), and on u_t (UVT, u_t fused from a_t and the UniVLA-like LAM's code). Three
+      seeds per variant; the LAM and the MVAE are shared by the seeds (upstream_seed), as the paper
+      trains the MVAE once. Success on Lift, Stack and Door pooled, at both budgets.
+
+  - id: table_i
+    kind: report
+    title: "Table I analogue: per task, both heads (target_ablation, heads)"
+    dirs: [outputs/sweeps/target_ablation, outputs/sweeps/heads]
+    tables: [I]
+    commands:
+      - python train.py -m +sweep=target_ablation
+      - python train.py -m +sweep=heads
+    compare:
+      baseline: {target: action}
+      against: [{target: uvt}]
+      within: [head, backbone]
+    text: >-
+      Action vs UVT per task and for the suite, at both budgets, for the regression head (the
+      target_ablation runs: VLA-Adapter-like, tiny Qwen2) and the flow-matching head (the heads sweep:
+      pi0.5-like, tiny PaliGemma, which also trains the regression head on the same backbone so that the
+      head is the only change there). Two-head rows of target_ablation appear too; the comparisons are
+      UVT against the action baseline of the same head and backbone.
+
+  - id: step_budget
+    kind: report
+    title: "Table I analogue, perturbed: the LIBERO-Plus-like evaluation (step_budget)"
+    dirs: [outputs/sweeps/step_budget]
+    tables: [I, perturbation]
+    commands:
+      - python train.py -m +sweep=step_budget
+    compare:
+      baseline: {target: action}
+      against: [{target: uvt}]
+      tasks: ["(suite)"]
+    text: >-
+      The same regression-head policies evaluated under the seven conditions of eval=perturbed (none, and
+      six perturbations of camera, lighting, colours, robot initial state, language and sensor noise;
+      docs/perturbations.md) at both budgets, fewer trials per condition (the sweep's yaml says how many).
+      The paper's claim is that u_t makes the policy more robust to such shifts.
+
+  - id: uvt_loss
+    kind: report
+    title: "The paper's loss vs the release's (uvt_loss)"
+    dirs: [outputs/sweeps/uvt_loss]
+    tables: [III]
+    commands:
+      - python train.py -m +sweep=uvt_loss
+    compare:
+      baseline: {variant: uvt_l2_paper}
+      against: [{variant: uvt_l1_release}]
+      within: []
+      tasks: ["(suite)"]
+    text: >-
+      The UVT policy loss as the paper writes it (L2 between predicted and target u_t, decode weight
+      gamma 0.5) against the authors' release (L1, decode weight 1.0), both on the regression head.
+
+  - id: analysis
+    kind: analysis
+    title: "Analysis of u_t: t-SNE and smoothness (on the target_ablation runs)"
+    runs:
+      - {name: uvt-seed0, dir: "outputs/sweeps/target_ablation/seed=0,variant=uvt", do: [tsne, smoothness]}
+      - {name: action-seed0, dir: "outputs/sweeps/target_ablation/seed=0,variant=action", do: [smoothness]}
+    commands:
+      - python -m uvt.analysis.tsne "run_dir=outputs/sweeps/target_ablation/seed=0,variant=uvt"
+      - python -m uvt.analysis.smoothness "run_dir=outputs/sweeps/target_ablation/seed=0,variant=uvt"
+      - python -m uvt.analysis.smoothness "run_dir=outputs/sweeps/target_ablation/seed=0,variant=action"
+    text: >-
+      The paper's §IV-F: u_t should group samples by task more than the raw action chunk a_t does, and a
+      policy trained on u_t should execute smoother actions. The t-SNE uses the u_t of the sweep's shared
+      MVAE (the same for every seed); smoothness compares the actions each policy executes open-loop on
+      held-out demonstrations with the demonstrations' own (docs/analysis.md).

@@ -1,0 +1,189 @@
+"""`python -m uvt.report.results`: the results page from its spec, and the comparison verdicts.
+
+The sweep is the fake one of test_report.py (configs composed by Hydra, evaluation tables written by
+EvalResults.write), so every number the page shows is checked against the counts it was made from.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from scipy import stats
+from test_report import COUNTS, _job, _score
+
+from uvt.eval.metrics import wilson_interval
+from uvt.report import ReportError
+from uvt.report import findings as F
+from uvt.report.results import build_results, load_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+PREFIX = "data.tasks=[Lift,Stack],eval.every_steps=[4]"
+
+
+def _row(mean, lo, hi, per_seed, n_trials=30, ci="student_t"):
+    return {"mean": mean, "ci_low": lo, "ci_high": hi, "per_seed": " ".join(map(str, per_seed)),
+            "n_seeds": len(per_seed), "n_trials": n_trials, "ci": ci}
+
+
+def test_verdicts_use_the_hull_of_the_seed_and_episode_intervals():
+    zero = _row(0.0, 0.0, 0.0, [0.0, 0.0, 0.0])            # three seeds agree: the t-interval is a point
+    small = _row(0.1, 0.1, 0.1, [0.1, 0.1, 0.1])
+    c = F.Comparison("uvt", "action", "s", "(suite)", "none", 4, small, zero)
+    # the t-intervals do not overlap, but 3 of 30 episodes vs 0 of 30 cannot tell them apart
+    assert F.verdict_interval(zero) == (0.0, pytest.approx(wilson_interval(0, 30)[1]))
+    assert c.verdict == F.OVERLAP
+    high = _row(0.9, 0.85, 0.95, [0.85, 0.9, 0.95])
+    assert F.Comparison("uvt", "action", "s", "(suite)", "none", 4, high, zero).verdict == F.HIGHER
+    assert F.Comparison("uvt", "action", "s", "(suite)", "none", 4, zero, high).verdict == F.LOWER
+    a, b = _row(0.5, 0.2, 0.8, [0.3, 0.5, 0.7]), _row(0.2, 0.0, 0.5, [0.1, 0.2, 0.3])
+    cmp = F.Comparison("uvt", "action", "s", "(suite)", "none", 4, a, b)
+    assert cmp.welch_p == pytest.approx(stats.ttest_ind([0.3, 0.5, 0.7], [0.1, 0.2, 0.3], equal_var=False).pvalue)
+    assert cmp.diff == pytest.approx(0.3)
+    assert "+30.0 points" in F.sentence(cmp) and "intervals overlap" in F.sentence(cmp)
+    single = _row(0.5, 0.2, 0.8, [0.5], ci="wilson_1_seed")
+    assert F.Comparison("uvt", "action", "s", "(suite)", "none", 4, single, b).welch_p is None
+
+
+def test_compare_pairs_each_method_with_the_baseline_of_its_head():
+    labels = {"action / reg": {"target": "action", "head": "reg"}, "uvt / reg": {"target": "uvt", "head": "reg"},
+              "action / flow": {"target": "action", "head": "flow"}, "uvt / flow": {"target": "uvt", "head": "flow"}}
+    summary = [{"method": m, "perturbation": "none", "suite": "s", "task": "(suite)", "step": 4,
+                **_row(0.1 * i, 0.0, 0.2 * i, [0.1 * i, 0.1 * i])} for i, m in enumerate(labels, 1)]
+    comps = F.compare(summary, labels, {"target": "action"}, [{"target": "uvt"}])
+    assert {(c.method, c.baseline) for c in comps} == {("uvt / reg", "action / reg"), ("uvt / flow", "action / flow")}
+    with pytest.raises(ReportError, match="2 baselines"):
+        F.compare(summary, labels, {"target": "action"}, [{"target": "uvt"}], within=())
+
+
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory):
+    """A fake repository root: one finished 2-seed sweep (action, uvt), a run kept under docs, an analysis
+    output, and a spec with a section whose sweep was never run."""
+    root = tmp_path_factory.mktemp("repo")
+    sweep = root / "outputs" / "sweeps" / "abl"
+    for target in ("action", "uvt"):
+        for seed in (0, 1):
+            d = _job(sweep, f"{PREFIX},seed={seed},target={target}", [f"seed={seed}", f"target={target}"],
+                     {s: COUNTS[(target, seed, s)] for s in (4, 8)})
+            st = json.loads((d / "status.json").read_text())
+            st.update(seconds=100.0 + seed, total_seconds=200.0 + seed, started=f"2026-01-0{seed + 1}T00:00:00",
+                      finished=f"2026-01-0{seed + 1}T01:00:00", attempt=2,
+                      machine={"host": "box", "cpu": "Test CPU", "cores": 2, "gpu": "none"})
+            (d / "status.json").write_text(json.dumps(st))
+    run = root / "docs" / "results" / "default_run"
+    run.mkdir(parents=True)
+    (run / "metrics.json").write_text(json.dumps({"stages": {"demos": {"hit": False, "seconds": 12.4},
+                                                             "policy": {"hit": True, "seconds": 3.0}}}))
+    (run / "results_8.md").write_text("| task | success |\n| --- | --- |\n| Lift | 55.0 % |\n")
+    an = root / "outputs" / "one" / "analysis"
+    an.mkdir(parents=True)
+    tsne = {"n_points": 40, "spaces": {
+        "u": {"dim": 32, "original": {"task": {"silhouette": 0.4, "knn_accuracy": 0.9, "knn_chance": 0.5, "classes": 2,
+                                               "n": 40}}},
+        "a": {"dim": 56, "original": {"task": {"silhouette": 0.1, "knn_accuracy": 0.95, "knn_chance": 0.5,
+                                               "classes": 2, "n": 40}}}}}
+    (an / "tsne.json").write_text(json.dumps(tsne))
+    (an / "smoothness.json").write_text(json.dumps({"table": {
+        "policy (uvt target)": {"msj": 1.0, "hf_fraction": 0.1, "trajectories": 5, "steps": 50},
+        "demonstration": {"msj": 4.0, "hf_fraction": 0.2, "trajectories": 5, "steps": 50}}}))
+    spec = {"title": "Results", "text": "Intro prose.", "sections": [
+        {"id": "default_run", "kind": "run", "title": "Default run", "dir": "docs/results/default_run",
+         "commands": ["python train.py +experiment=uvt_pi05"]},
+        {"id": "abl", "kind": "report", "title": "Ablation", "dirs": ["outputs/sweeps/abl"], "tables": ["III", "I"],
+         "commands": ["python train.py -m +sweep=abl"],
+         "compare": {"baseline": {"target": "action"}, "against": [{"target": "uvt"}], "tasks": ["(suite)"]}},
+        {"id": "later", "kind": "report", "title": "Later sweep", "dirs": ["outputs/sweeps/later"],
+         "commands": ["python train.py -m +sweep=later"]},
+        {"id": "analysis", "kind": "analysis", "title": "Analysis",
+         "runs": [{"name": "one", "dir": "outputs/one"}, {"name": "two", "dir": "outputs/two", "do": ["tsne"]}]}]}
+    (root / "docs" / "results.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+    page = build_results("docs/results.yaml", root=root)
+    return root, page, page.read_text()
+
+
+def test_page_layout_and_run_section(repo):
+    root, page, text = repo
+    assert page == root / "docs" / "results.md"
+    heads = [line for line in text.splitlines() if line.startswith("## ")]
+    assert heads == ["## At a glance", "## Default run", "## Ablation", "## Later sweep", "## Analysis"]
+    assert "Intro prose." in text and "python train.py +experiment=uvt_pi05" in text
+    assert "| demos | computed | 12 |" in text and "| policy | cache hit | 3 |" in text and "**15**" in text
+    assert "| Lift | 55.0 % |" in text and "[results_8.md](results/default_run/results_8.md)" in text
+
+
+def test_report_section_tables_times_and_verdicts(repo):
+    root, _, text = repo
+    sec = text.split("## Ablation")[1].split("## Later sweep")[0]
+    # the sweep's own report, next to the page
+    assert (root / "docs" / "results" / "abl" / "report.md").is_file()
+    assert "(results/abl/success_vs_step.png)" in sec
+    # wall time: the jobs' total_seconds (both attempts), not the last attempt's seconds
+    assert "**13 min 22 s** summed over 4 finished job(s)" in sec         # 2 x (200 + 201) s
+    assert "2 cores of Test CPU, no GPU (host box) — 4 job(s)" in sec
+    # the suite cell of uvt at step 8 is the mean over seeds of the scores the counts give
+    uvt8 = [_score(COUNTS[("uvt", s, 8)]) for s in (0, 1)]
+    act8 = [_score(COUNTS[("action", s, 8)]) for s in (0, 1)]
+    assert f"{100 * sum(uvt8) / 2:.1f} [" in sec
+    diff = 100 * (sum(uvt8) - sum(act8)) / 2
+    bullets = [line for line in sec.splitlines() if line.startswith("* ") and "@ 8 steps" in line]
+    assert len(bullets) == 1 and f"{diff:+.1f} points" in bullets[0]
+    summary_rows = [line for line in text.split("## At a glance")[1].split("## Default run")[0].splitlines()
+                    if line.startswith("| [Ablation]")]
+    assert len(summary_rows) == 1 and summary_rows[0].count("|") == 5
+
+
+def test_unrun_sweep_and_analysis(repo):
+    root, _, text = repo
+    later = text.split("## Later sweep")[1].split("## Analysis")[0]
+    assert "**Not run yet.**" in later and "python train.py -m +sweep=later" in later
+    an = text.split("## Analysis")[1]
+    assert "| one | task | u_t | 32 | 0.400 | 0.900 | 0.500 | 40 |" in an
+    assert "the two measures disagree" in an                 # u wins the silhouette, a the k-NN accuracy
+    assert "0.25× the demonstrations' normalised jerk" in an
+    assert (root / "docs" / "results" / "analysis" / "one" / "tsne.json").is_file()    # kept next to the page
+    assert "Not run yet: `tsne` of two (`python -m uvt.analysis.tsne run_dir=outputs/two`)" in an
+
+
+def test_regenerating_reads_only_the_files(repo):
+    """Same inputs, same page (but for the date line)."""
+    root, page, text = repo
+    again = build_results("docs/results.yaml", root=root).read_text()
+    strip = lambda t: [line for line in t.splitlines() if not line.startswith("Generated by")]  # noqa: E731
+    assert strip(again) == strip(text)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"sections": []}, "non-empty list 'sections'"),
+    ({"sections": [{"id": "x", "kind": "plot", "title": "X"}]}, "valid kinds: report, run, analysis"),
+    ({"sections": [{"id": "x", "kind": "report", "title": "X"}]}, "needs 'dirs'"),
+    ({"sections": [{"id": "x", "kind": "report", "title": "X", "dirs": ["a"], "tables": ["II"]}]}, "valid: I, III"),
+    ({"sections": [{"kind": "run", "title": "X", "dir": "a"}]}, "missing key 'id'"),
+])
+def test_bad_spec_is_a_clear_error(tmp_path, bad, match):
+    p = tmp_path / "results.yaml"
+    p.write_text(yaml.safe_dump(bad))
+    with pytest.raises(ReportError, match=match):
+        load_spec(p)
+
+
+def test_cli_names_a_missing_spec(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "uvt.report.results", "--spec", str(tmp_path / "nope.yaml")],
+                         capture_output=True, text=True, cwd=tmp_path,
+                         env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
+    assert res.returncode == 2 and "nope.yaml: no such results spec" in res.stderr
+
+
+def test_the_repositorys_spec_is_valid():
+    """Every section of docs/results.yaml says how it is made, and names sweeps that exist."""
+    spec = load_spec(ROOT / "docs" / "results.yaml")
+    for sec in spec["sections"]:
+        assert sec.get("commands"), sec["id"]
+        for cmd in sec["commands"]:
+            if "+sweep=" in cmd:
+                name = cmd.split("+sweep=")[1].split()[0]
+                assert (ROOT / "sweeps" / f"{name}.yaml").is_file(), (sec["id"], name)
+                assert any(d.endswith(f"sweeps/{name}") for d in sec["dirs"]), (sec["id"], name)
