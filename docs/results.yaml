@@ -127,12 +127,18 @@ sections:
     kind: analysis
     title: "Analysis of u_t: t-SNE and smoothness (on the target_ablation runs)"
     runs:
-      - {name: uvt-seed0, dir: "outputs/sweeps/target_ablation/seed=0,variant=uvt", do: [tsne, smoothness]}
-      - {name: action-seed0, dir: "outputs/sweeps/target_ablation/seed=0,variant=action", do: [smoothness]}
+      - {name: uvt-seed0, dir: "outputs/sweeps/target_ablation/seed=0,variant=uvt", do: [tsne, smoothness], group: uvt}
+      - {name: action-seed0, dir: "outputs/sweeps/target_ablation/seed=0,variant=action", do: [smoothness], group: action}
+      - {name: uvt-seed1, dir: "outputs/sweeps/target_ablation/seed=1,variant=uvt", do: [smoothness], group: uvt, figure: false}
+      - {name: action-seed1, dir: "outputs/sweeps/target_ablation/seed=1,variant=action", do: [smoothness], group: action, figure: false}
+      - {name: uvt-seed2, dir: "outputs/sweeps/target_ablation/seed=2,variant=uvt", do: [smoothness], group: uvt, figure: false}
+      - {name: action-seed2, dir: "outputs/sweeps/target_ablation/seed=2,variant=action", do: [smoothness], group: action, figure: false}
+    smoothness_compare: {baseline: action, against: [uvt]}
     commands:
       - python -m uvt.analysis.tsne "run_dir=outputs/sweeps/target_ablation/seed=0,variant=uvt"
-      - python -m uvt.analysis.smoothness "run_dir=outputs/sweeps/target_ablation/seed=0,variant=uvt"
-      - python -m uvt.analysis.smoothness "run_dir=outputs/sweeps/target_ablation/seed=0,variant=action"
+      - >-
+        for s in 0 1 2; do for v in uvt action; do
+        python -m uvt.analysis.smoothness "run_dir=outputs/sweeps/target_ablation/seed=$s,variant=$v"; done; done
     text: >-
       The paper's §IV-F: u_t should group samples by task more than the raw action chunk a_t does, and a
       policy trained on u_t should execute smoother actions. The t-SNE uses the u_t of the sweep's shared

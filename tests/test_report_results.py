@@ -187,3 +187,18 @@ def test_the_repositorys_spec_is_valid():
                 name = cmd.split("+sweep=")[1].split()[0]
                 assert (ROOT / "sweeps" / f"{name}.yaml").is_file(), (sec["id"], name)
                 assert any(d.endswith(f"sweeps/{name}") for d in sec["dirs"]), (sec["id"], name)
+
+
+def test_smoothness_groups_compare_seed_means():
+    from uvt.report.results import _group_notes
+    from uvt.report.stats import student_t_interval
+
+    spec = {"baseline": "action", "against": ["uvt", "two_head"]}
+    notes = _group_notes(spec, {"action": [2.0, 2.2, 1.8], "uvt": [1.0, 1.1, 0.9]})
+    m, lo, hi = student_t_interval([1.0, 1.1, 0.9])
+    assert f"uvt vs action: **smoother**: {m:.3f} [{lo:.3f}, {hi:.3f}] (3 runs)" in notes[2]
+    assert "ratio 0.50" in notes[2] and "two_head: no run yet" in notes[3]
+    notes = _group_notes(spec, {"action": [2.0, 1.0, 3.0], "uvt": [1.5, 2.5, 2.0]})
+    assert "intervals overlap" in notes[2]
+    assert "one run on a side" in _group_notes(spec, {"action": [2.0], "uvt": [1.0, 1.2]})[2]
+    assert "no run of the baseline group 'action'" in _group_notes(spec, {"uvt": [1.0]})[0]

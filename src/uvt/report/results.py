@@ -164,6 +164,9 @@ def _report_section(sec: dict, root: Path, page: Path, docs_out: Path, progress:
     rep = build_report(present, out, ignore=tuple(sec.get("ignore", [])), command=command, progress=progress)
     L += _commands(cmds)
     done = sum(r.state == "done" for r in rep.runs)
+    if not rep.summary:
+        return L + [f"**Not run yet:** {len(rep.runs)} job director{'y' if len(rep.runs) == 1 else 'ies'}, "
+                    "none has evaluated a policy so far.", ""]
     L.append(f"Read {len(rep.runs)} run(s), {done} finished; full report: [{_rel(out / 'report.md', page)}]"
              f"({_rel(out / 'report.md', page)}) (tables as CSV next to it). " + _times_line(job_times(rep)))
     L.append("")
@@ -239,6 +242,7 @@ def _analysis_section(sec: dict, root: Path, page: Path, docs_out: Path) -> list
     L = [f"## {sec['title']}", "", *_text(sec), *_commands(sec.get("commands"))]
     keep = docs_out / sec["id"]
     tsne_rows, smooth_rows, figures, missing, tsne_notes, smooth_notes = [], [], [], [], [], []
+    groups: dict[str, list[float]] = {}     # group -> the policy's normalised jerk of each run
     for entry in sec["runs"]:
         name, src = entry["name"], root / entry["dir"]
         dst = keep / name
@@ -261,7 +265,10 @@ def _analysis_section(sec: dict, root: Path, page: Path, docs_out: Path) -> list
             else:
                 smooth_rows += _smooth_rows(name, data)
                 smooth_notes += _smooth_notes(name, data)
-            if (dst / f"{what}.png").is_file():
+                policy = [m for k, m in data.get("table", {}).items() if not k.startswith("demo")]
+                if entry.get("group") and policy:
+                    groups.setdefault(str(entry["group"]), []).append(float(policy[0]["msj"]))
+            if entry.get("figure", True) and (dst / f"{what}.png").is_file():
                 figures.append(f"![{what} — {name}]({_rel(dst / f'{what}.png', page)})")
     if tsne_rows:
         L += ["Cluster metrics in the original spaces (z-scored per feature; k-NN folds hold out whole demos):", "",
@@ -273,10 +280,41 @@ def _analysis_section(sec: dict, root: Path, page: Path, docs_out: Path) -> list
               "themselves (lower = smoother):", "",
               markdown_table(["run", "series", "trajectories", "steps", "norm. mean sq. jerk", "high-band energy"],
                              smooth_rows, ["---", "---", "---:", "---:", "---:", "---:"]), *smooth_notes, ""]
+        L += _group_notes(sec.get("smoothness_compare"), groups)
     L += [*figures, ""] if figures else []
     if missing:
         L += ["Not run yet: " + "; ".join(missing) + ".", ""]
     return L
+
+
+def _group_notes(spec: Mapping | None, groups: Mapping[str, list[float]]) -> list[str]:
+    """Policy jerk per group of runs (mean [95 % t-CI] over its seeds), each group against the baseline
+    group: lower / higher when the intervals do not overlap."""
+    if not spec or not groups:
+        return []
+    from uvt.report.stats import student_t_interval
+
+    def cell(vals):
+        if len(vals) < 2:
+            return vals[0], vals[0], vals[0], f"{vals[0]:.3f} (1 run)"
+        m, lo, hi = student_t_interval(vals)
+        return m, lo, hi, f"{m:.3f} [{lo:.3f}, {hi:.3f}] ({len(vals)} runs)"
+
+    base = spec.get("baseline")
+    if base not in groups:
+        return [f"Smoothness by group: no run of the baseline group {base!r} yet.", ""]
+    bm, blo, bhi, btxt = cell(groups[base])
+    out = ["Policy's normalised jerk by group, mean [95 % CI] over seeds:", ""]
+    for g in spec.get("against", []):
+        if g not in groups:
+            out.append(f"* {g}: no run yet.")
+            continue
+        m, lo, hi, txt = cell(groups[g])
+        verdict = ("**smoother**" if hi < blo else "**rougher**" if lo > bhi else "intervals overlap")
+        if len(groups[g]) < 2 or len(groups[base]) < 2:
+            verdict = "one run on a side, no interval yet"
+        out.append(f"* {g} vs {base}: {verdict}: {txt} vs {btxt}, ratio {m / bm:.2f}.")
+    return out + [""]
 
 
 def _fmt(x) -> str:
