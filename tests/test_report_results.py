@@ -74,6 +74,7 @@ def repo(tmp_path_factory):
                       finished=f"2026-01-0{seed + 1}T01:00:00", attempt=2,
                       machine={"host": "box", "cpu": "Test CPU", "cores": 2, "gpu": "none"})
             (d / "status.json").write_text(json.dumps(st))
+    (root / "outputs" / "sweeps" / "later").mkdir(parents=True)     # launched dir, no job yet
     run = root / "docs" / "results" / "default_run"
     run.mkdir(parents=True)
     (run / "metrics.json").write_text(json.dumps({"stages": {"demos": {"hit": False, "seconds": 12.4},

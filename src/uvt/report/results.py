@@ -154,7 +154,7 @@ def _report_section(sec: dict, root: Path, page: Path, docs_out: Path, progress:
                     tally: dict) -> list[str]:
     L = [f"## {sec['title']}", "", *_text(sec)]
     dirs = [root / d for d in sec["dirs"]]
-    present = [d for d in dirs if d.is_dir() and discover([d])[0]] if any(d.is_dir() for d in dirs) else []
+    present = [d for d in dirs if _has_runs(d)]
     cmds = sec.get("commands") or []
     if not present:
         return L + ["**Not run yet.** " + ("It is made by:" if cmds else ""), "", *_commands(cmds)]
@@ -187,9 +187,19 @@ def _report_section(sec: dict, root: Path, page: Path, docs_out: Path, progress:
     L += _findings(sec, rep, tally)
     n_missing = len(rep.issues)
     L.append(f"Missing or unfinished: {n_missing} entr{'y' if n_missing == 1 else 'ies'}"
-             + (f" (listed in the report's last section)." if n_missing else "."))
+             + (" (listed in the report's last section)." if n_missing else "."))
     L.append("")
     return L
+
+
+def _has_runs(d: Path) -> bool:
+    """A directory that exists and holds at least one run directory (a sweep not launched yet: no)."""
+    if not d.is_dir():
+        return False
+    try:
+        return bool(discover([d])[0])
+    except ReportError:
+        return False
 
 
 def _findings(sec: dict, rep: Report, tally: dict) -> list[str]:
