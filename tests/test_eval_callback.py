@@ -145,6 +145,30 @@ def test_state_survives_resume_mid_accumulation(tmp_path):
     assert cb.history == {2: pytest.approx(0.25), 4: pytest.approx(0.5)}
 
 
+def test_final_evaluation_is_in_the_last_checkpoint(tmp_path):
+    """The at-end evaluation runs before the last step's checkpoint is written, so a run killed after
+    that checkpoint (e.g. during a long final evaluation) cannot resume past it: resuming from a
+    checkpoint at max_steps skips fit and every hook, and must find the evaluation done."""
+    fake = FakeRun()
+    cb = RolloutEvalCallback(CFG, output_dir=tmp_path / "eval", run_fn=fake)
+    ckpt_cb = L.pytorch.callbacks.ModelCheckpoint(dirpath=tmp_path / "ckpt", save_last=True, save_top_k=0,
+                                                  every_n_train_steps=5)
+    L.Trainer(accelerator="cpu", devices=1, callbacks=[cb, ckpt_cb], max_steps=5, logger=False,
+              enable_progress_bar=False, enable_model_summary=False, default_root_dir=str(tmp_path),
+              limit_val_batches=0).fit(Tiny(), loader())
+    assert [c["step"] for c in fake.calls] == [2, 4, 5]
+    state = torch.load(tmp_path / "ckpt" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert state["global_step"] == 5
+    saved = next(v for k, v in state["callbacks"].items() if k.startswith("RolloutEvalCallback"))
+    assert saved["done_steps"] == [2, 4, 5] and sorted(saved["history"]) == [2, 4, 5]
+
+    again = RolloutEvalCallback(CFG, output_dir=tmp_path / "eval", run_fn=fake)
+    L.Trainer(accelerator="cpu", devices=1, callbacks=[again], max_steps=5, logger=False, enable_progress_bar=False,
+              enable_model_summary=False, default_root_dir=str(tmp_path),
+              limit_val_batches=0).fit(Tiny(), loader(), ckpt_path=tmp_path / "ckpt" / "last.ckpt")
+    assert len(fake.calls) == 3 and sorted(again.history) == [2, 4, 5] and again.last_eval_step == 5
+
+
 def test_state_dict_round_trip():
     cb = RolloutEvalCallback(CFG, run_fn=FakeRun())
     cb.done_steps, cb.last_eval_step, cb.best_success, cb.history = {2, 10}, 10, 0.75, {2: 0.5, 10: 0.75}

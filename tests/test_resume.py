@@ -47,15 +47,21 @@ def smoke_cache(tmp_path_factory):
 
 
 def _kill_when(proc: subprocess.Popen, ready, log: Path, timeout: float = 240) -> None:
-    """SIGKILL ``proc``'s whole process group (env workers, wandb) as soon as ``ready()`` holds."""
+    """SIGKILL ``proc``'s whole process group (env workers, wandb) as soon as ``ready()`` holds.
+    ``ready()`` is checked with the group stopped (SIGSTOP), so what it sees is what the kill leaves:
+    on a busy machine a running process would write another checkpoint between the check and the kill."""
     deadline = time.time() + timeout
     try:
-        while not ready():
+        while True:
             if proc.poll() is not None:
                 pytest.fail(f"the run ended (rc {proc.returncode}) before it could be killed:\n"
                             + log.read_text()[-3000:])
             if time.time() > deadline:
                 pytest.fail("timed out waiting for the kill point:\n" + log.read_text()[-3000:])
+            os.killpg(proc.pid, signal.SIGSTOP)
+            if ready():
+                break
+            os.killpg(proc.pid, signal.SIGCONT)
             time.sleep(0.05)
     finally:
         if proc.poll() is None:
@@ -89,13 +95,19 @@ def test_killed_policy_run_resumes_where_it_stopped(smoke_cache, tmp_path):
         killed_at: list[int] = []
 
         def checkpoint_written():
-            # a checkpoint at step >= 10, and its step's training row flushed (start of the next batch)
+            # a checkpoint at step >= 10, and its step's training row (logged at step - 1) flushed, which
+            # happens at the start of the next batch: a kill in between loses that one row
             s = _ckpt_step(last)
             metrics_csv = run_dir / "logs" / "metrics.csv"
-            if s is not None and s >= 10 and metrics_csv.is_file() and _csv_steps(metrics_csv, "train/loss"):
+            if s is None or s < 10 or not metrics_csv.is_file():
+                return False
+            try:
+                flushed = s - 1 in _csv_steps(metrics_csv, "train/loss")
+            except (ValueError, TypeError):     # stopped in the middle of writing a row
+                return False
+            if flushed:
                 killed_at.append(s)
-                return True
-            return False
+            return flushed
 
         _kill_when(proc, checkpoint_written, log1)
     resumed_from = killed_at[0]

@@ -86,7 +86,14 @@ class RolloutEvalCallback(L.Callback):
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs, batch, batch_idx) -> None:
         step = trainer.global_step
-        if step in self.every_steps and step not in self.done_steps and not self._skip(trainer):
+        if step in self.done_steps or self._skip(trainer):
+            return
+        last = self.at_end and trainer.max_steps is not None and 0 < trainer.max_steps <= step
+        if step in self.every_steps or last:
+            # The final evaluation runs here, not in on_train_end: Lightning runs checkpoint callbacks
+            # after the others, so the last step's checkpoint already records it. A run killed during it
+            # resumes from the step before and evaluates again; restoring a checkpoint at max_steps
+            # instead would make Lightning skip fit, with on_train_end, and the evaluation would be lost.
             self._evaluate(trainer, pl_module)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
