@@ -123,7 +123,7 @@ def test_report_section_tables_times_and_verdicts(repo):
     assert (root / "docs" / "results" / "abl" / "report.md").is_file()
     assert "(results/abl/success_vs_step.png)" in sec
     # wall time: the jobs' total_seconds (both attempts), not the last attempt's seconds
-    assert "**13 min 22 s** summed over 4 finished job(s)" in sec         # 2 x (200 + 201) s
+    assert "**13 min 22 s** summed over the jobs that ended (4 done)" in sec      # 2 x (200 + 201) s
     assert "2 cores of Test CPU, no GPU (host box) — 4 job(s)" in sec
     # the suite cell of uvt at step 8 is the mean over seeds of the scores the counts give
     uvt8 = [_score(COUNTS[("uvt", s, 8)]) for s in (0, 1)]

@@ -134,7 +134,7 @@ def sentence(c: Comparison, names: Mapping[str, str] | None = None) -> str:
     m, b = names.get(c.method, c.method), names.get(c.baseline, c.baseline)
     where = "the suite" if c.task == "(suite)" else c.task
     pert = "" if c.perturbation == "none" else f", {c.perturbation}"
-    points = f"{100 * c.diff:+.1f} points"
+    points = f"{round(100 * c.diff, 1) + 0.0:+.1f} points"      # + 0.0: no "-0.0"
     if c.verdict == OVERLAP:
         head = f"{m} vs {b}: **intervals overlap**"
     else:

@@ -107,7 +107,7 @@ def job_times(rep: Report) -> dict:
     """Wall time of the jobs from their status.json: the sum over finished jobs of the seconds of all
     their attempts (``total_seconds``; older jobs: the last attempt's ``seconds``), the first start and
     last finish, and the machines they ran on."""
-    total, n, started, finished, machines, untimed = 0.0, 0, [], [], {}, 0
+    total, n, failed, started, finished, machines, untimed = 0.0, 0, 0, [], [], {}, 0
     for r in rep.runs:
         st = r.status or {}
         secs = st.get("total_seconds", st.get("seconds"))
@@ -120,6 +120,7 @@ def job_times(rep: Report) -> dict:
         if st.get("state") in ("done", "failed") and secs is not None:
             total += float(secs)
             n += 1
+            failed += st["state"] == "failed"
             if int(st.get("attempt", 1)) > 1 and "total_seconds" not in st:
                 untimed += 1
         if st.get("started"):
@@ -130,14 +131,15 @@ def job_times(rep: Report) -> dict:
             m = st.get("machine")
             key = describe(m) if m else f"host {st.get('host', '?')} (machine not recorded)"
             machines[key] = machines.get(key, 0) + 1
-    return {"seconds": total, "jobs": n, "first_start": min(started) if started else None,
+    return {"seconds": total, "jobs": n, "failed": failed, "first_start": min(started) if started else None,
             "last_finish": max(finished) if finished else None, "machines": machines, "partly_timed": untimed}
 
 
 def _times_line(t: dict) -> str:
     if not t["jobs"]:
         return "No job has finished yet."
-    line = f"Wall time: **{_hms(t['seconds'])}** summed over {t['jobs']} finished job(s)"
+    ended = f"{t['jobs'] - t['failed']} done" + (f", {t['failed']} failed or stopped" if t["failed"] else "")
+    line = f"Wall time: **{_hms(t['seconds'])}** summed over the jobs that ended ({ended})"
     if t["first_start"] and t["last_finish"]:
         line += f" (first start {t['first_start']}, last finish {t['last_finish']})"
     if t["partly_timed"]:
