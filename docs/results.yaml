@@ -6,6 +6,10 @@
 title: Results
 out: docs/results.md
 files_dir: results
+# Every report section reads its runs from their records (uvt.report.records): the page first copies
+# the runs' small files (config, status, metrics, evaluation tables) from outputs/ to records.dir, so it
+# can be made again when outputs/ is gone (a new machine).
+records: {dir: docs/results/runs, outputs: outputs}
 text: >-
   What the paper's experiments look like at the scale this 2-core CPU affords: tiny models of the real
   architectures (uvt.policy.backbones) trained on scripted robosuite demonstrations (docs/sim.md), the

@@ -36,6 +36,7 @@ from omegaconf import OmegaConf
 from uvt.machine import describe, machine_info
 from uvt.report import findings as F
 from uvt.report.build import Report, build_report
+from uvt.report.records import keep
 from uvt.report.render import markdown_table
 from uvt.report.runs import ReportError, discover
 
@@ -51,6 +52,9 @@ def load_spec(path: str | os.PathLike) -> dict:
     spec = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
     if not isinstance(spec, dict) or not isinstance(spec.get("sections"), list) or not spec["sections"]:
         raise ReportError(f"{path}: expected a mapping with a non-empty list 'sections'")
+    rec = spec.get("records")
+    if rec is not None and (not isinstance(rec, dict) or not rec.get("dir")):
+        raise ReportError(f"{path}: 'records' must be a mapping with 'dir' (and optionally 'outputs'), got {rec!r}")
     seen = set()
     for i, sec in enumerate(spec["sections"]):
         where = f"{path}: sections[{i}]"
@@ -107,9 +111,12 @@ def job_times(rep: Report) -> dict:
     """Wall time of the jobs from their status.json: the sum over finished jobs of the seconds of all
     their attempts (``total_seconds``; older jobs: the last attempt's ``seconds``), the first start and
     last finish, and the machines they ran on."""
-    total, n, failed, started, finished, machines, untimed = 0.0, 0, 0, [], [], {}, 0
+    total, n, failed, started, finished, machines, untimed, restored = 0.0, 0, 0, [], [], {}, 0, 0
     for r in rep.runs:
         st = r.status or {}
+        if r.restored:
+            restored += 1
+            continue
         secs = st.get("total_seconds", st.get("seconds"))
         if not st and r.metrics is not None:    # a plain run (no sweep): the stages it computed
             st = {"state": "done"}
@@ -132,12 +139,17 @@ def job_times(rep: Report) -> dict:
             key = describe(m) if m else f"host {st.get('host', '?')} (machine not recorded)"
             machines[key] = machines.get(key, 0) + 1
     return {"seconds": total, "jobs": n, "failed": failed, "first_start": min(started) if started else None,
-            "last_finish": max(finished) if finished else None, "machines": machines, "partly_timed": untimed}
+            "last_finish": max(finished) if finished else None, "machines": machines, "partly_timed": untimed,
+            "restored": restored}
 
 
 def _times_line(t: dict) -> str:
+    restored = ""
+    if t.get("restored"):
+        restored = (f" {t['restored']} job(s) are records restored from an earlier generated report (their "
+                    "run dirs were lost; their wall time and machine were not in it): not counted.")
     if not t["jobs"]:
-        return "No job has finished yet."
+        return ("No job has finished yet." if not t.get("restored") else "No timed job.") + restored
     ended = f"{t['jobs'] - t['failed']} done" + (f", {t['failed']} failed or stopped" if t["failed"] else "")
     line = f"Wall time: **{_hms(t['seconds'])}** summed over the jobs that ended ({ended})"
     if t["first_start"] and t["last_finish"]:
@@ -148,14 +160,31 @@ def _times_line(t: dict) -> str:
     line += "."
     if t["machines"]:
         line += " Ran on: " + "; ".join(f"{k} — {v} job(s)" for k, v in t["machines"].items()) + "."
-    return line
+    return line + restored
 
 
 # -- sections ------------------------------------------------------------------------------------
+def _kept(live: Path, root: Path, records: Mapping) -> Path:
+    """Keep the runs of ``live`` (a dir below the spec's ``records.outputs``) in their record dir and
+    return the record dir: the section reads the records, so the page survives the loss of outputs/."""
+    outputs, rec_root = root / records.get("outputs", "outputs"), root / records["dir"]
+    try:
+        rel = live.relative_to(outputs)
+    except ValueError:
+        raise ReportError(f"{live}: a section dir must be below {outputs} (records.outputs in the spec) "
+                          "to be kept under records.dir") from None
+    rec = rec_root / rel
+    if _has_runs(live):
+        for k in keep(live, rec):
+            if k.action == "left":
+                print(f"note: kept the finished record {k.dst}, not {k.src} ({k.why})", file=sys.stderr)
+    return rec
+
+
 def _report_section(sec: dict, root: Path, page: Path, docs_out: Path, progress: bool,
-                    tally: dict) -> list[str]:
+                    tally: dict, records: Mapping | None = None) -> list[str]:
     L = [f"## {sec['title']}", "", *_text(sec)]
-    dirs = [root / d for d in sec["dirs"]]
+    dirs = [_kept(root / d, root, records) for d in sec["dirs"]] if records else [root / d for d in sec["dirs"]]
     present = [d for d in dirs if _has_runs(d)]
     cmds = sec.get("commands") or []
     if not present:
@@ -420,7 +449,7 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
     body, tally = [], {}
     for sec in spec["sections"]:
         if sec["kind"] == "report":
-            body += _report_section(sec, root, page, docs_out, progress, tally)
+            body += _report_section(sec, root, page, docs_out, progress, tally, spec.get("records"))
         elif sec["kind"] == "run":
             body += _run_section(sec, root, page)
         else:

@@ -75,6 +75,12 @@ class Run:
         return "unfinished" if started else "not started"
 
     @property
+    def restored(self) -> bool:
+        """A record made from a generated report (``uvt.report.records.from_report``): done, with its
+        evaluation tables, but no metrics.json and no wall time."""
+        return bool((self.status or {}).get("restored_from"))
+
+    @property
     def seed(self) -> int | None:
         if self.config is not None and self.config.get("seed") is not None:
             return int(self.config["seed"])
@@ -315,7 +321,7 @@ def _check(run: Run) -> None:
             run.issues.append(Issue(where, f"status.json: failed{_status_detail(run.status)}", "state"))
         elif state == "running":
             run.issues.append(Issue(where, "status.json: running (the evaluations written so far are used)", "state"))
-        elif state == "done" and run.metrics is None:
+        elif state == "done" and run.metrics is None and not run.restored:
             run.issues.append(Issue(where, "status.json says done but there is no metrics.json", "state"))
         elif state != "done":
             run.issues.append(Issue(where, f"status.json: state {state!r}{_status_detail(run.status)}", "state"))
@@ -336,7 +342,7 @@ def _check(run: Run) -> None:
         if final is not None and s > final:
             run.issues.append(Issue(where, f"budget {s} is past the run's last step {final} "
                                            f"(eval.every_steps vs policy.max_steps): never evaluated", "budget"))
-    finished = state == "done" and run.metrics is not None
+    finished = state == "done" and (run.metrics is not None or run.restored)
     lost = [s for s in run.expected_steps() if s not in run.evals]
     if state == "failed" and lost:
         got = " ".join(map(str, sorted(run.evals))) or "none"

@@ -1,0 +1,6 @@
+- +experiment=vla_adapter
+- num_threads=1
+- run_name=calib_vla_adapter_5x50
+- policy.max_steps=4000
+- eval.every_steps=[1000,2000]
+- eval.trials_per_task=10

@@ -1,0 +1,3 @@
+- variant=action
+- seed=0
+- +sweep=target_ablation

@@ -1,0 +1,3 @@
+- variant=uvt
+- seed=0
+- +sweep=target_ablation

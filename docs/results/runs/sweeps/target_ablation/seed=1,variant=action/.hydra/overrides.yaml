@@ -1,0 +1,3 @@
+- variant=action
+- seed=1
+- +sweep=target_ablation

@@ -1,0 +1,3 @@
+- variant=uvt
+- seed=1
+- +sweep=target_ablation

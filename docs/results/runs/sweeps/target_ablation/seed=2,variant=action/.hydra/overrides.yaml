@@ -1,0 +1,3 @@
+- variant=action
+- seed=2
+- +sweep=target_ablation

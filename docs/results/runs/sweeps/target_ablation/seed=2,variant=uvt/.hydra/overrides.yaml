@@ -1,0 +1,3 @@
+- variant=uvt
+- seed=2
+- +sweep=target_ablation
