@@ -158,3 +158,17 @@ def test_cli_keep_needs_dirs_below_outputs(tmp_path):
     r = subprocess.run([sys.executable, "-m", "uvt.report.records", "--outputs", str(tmp_path / "outputs"), "keep"],
                        capture_output=True, text=True, env=env)
     assert r.returncode == 2 and "no sweep dirs" in r.stderr
+
+
+def test_a_one_point_launch_does_not_replace_the_kept_grid(tmp_path):
+    live = _sweep(tmp_path / "outputs" / "sweeps" / "abl")
+    rec = tmp_path / "records"
+    keep(live, rec)
+    whole = (rec / "multirun.yaml").read_text()
+    one = OmegaConf.load(live / "multirun.yaml")        # `train.py -m +sweep=abl target=uvt seed=0`
+    one.hydra.sweeper.params = {}
+    one.hydra.overrides.task = [*BASE, "target=uvt", "seed=0"]
+    OmegaConf.save(one, live / "multirun.yaml")
+    keep(live, rec)
+    assert (rec / "multirun.yaml").read_text() == whole
+    assert build_report([rec], tmp_path / "r").issues == []       # the 4-point grid, all 4 kept

@@ -31,13 +31,12 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from uvt.report.runs import RESULTS_RE, ReportError, discover, is_run_dir
+from uvt.report.runs import ReportError, discover, is_run_dir, sweep_grid
 
 RECORDS_DIR = Path("docs/results/runs")
 OUTPUTS_DIR = Path("outputs")
 KEPT = (".hydra/config.yaml", ".hydra/overrides.yaml", "metrics.json", "status.json")
 KEPT_GLOBS = ("eval/results_*.csv", "eval/results_*.md", "analysis/*.json")
-SWEEP_FILES = ("multirun.yaml",)
 
 
 @dataclass
@@ -99,7 +98,7 @@ def _swap(tmp: Path, dst: Path) -> None:
 
 
 def _sweep_roots(src: Path) -> list[Path]:
-    return sorted({p.parent for name in SWEEP_FILES for p in src.rglob(name)})
+    return sorted({p.parent for p in src.rglob("multirun.yaml")})
 
 
 def keep(src: Path, dst: Path) -> list[Kept]:
@@ -120,12 +119,20 @@ def keep(src: Path, dst: Path) -> list[Kept]:
         _copy_tree(r, target, files)
         out.append(Kept(r, target, "kept", mine))
     for root in _sweep_roots(src):
-        for name in SWEEP_FILES:
-            if (root / name).is_file():
-                t = dst / root.relative_to(src) / name
-                t.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copy2(root / name, t)
+        t = dst / root.relative_to(src) / "multirun.yaml"
+        if _grid_size(root) >= _grid_size(t.parent):
+            t.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(root / "multirun.yaml", t)
     return out
+
+
+def _grid_size(root: Path) -> int:
+    """Grid points of ``root/multirun.yaml`` (0: none). A launch of one point (``variant=x seed=0`` on
+    the command line) writes a one-point grid: it must not replace the record of the whole sweep's."""
+    if not (root / "multirun.yaml").is_file():
+        return 0
+    points, _note = sweep_grid(root)
+    return len(points)
 
 
 def restore(src: Path, dst: Path) -> list[Kept]:
@@ -145,11 +152,10 @@ def restore(src: Path, dst: Path) -> list[Kept]:
             shutil.copy2(r / f, target / f)
         out.append(Kept(r, target, "restored", _state(r)))
     for root in _sweep_roots(src):
-        for name in SWEEP_FILES:
-            t = dst / root.relative_to(src) / name
-            if (root / name).is_file() and not t.exists():
-                t.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copy2(root / name, t)
+        t = dst / root.relative_to(src) / "multirun.yaml"
+        if not t.exists():
+            t.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(root / "multirun.yaml", t)
     return out
 
 
@@ -212,9 +218,8 @@ def from_report(report_dir: Path, configs: Path, dst: Path, note: str = "") -> l
         (tmp / "status.json").write_text(json.dumps(status, indent=2))
         _swap(tmp, target)
         out.append(Kept(Path(run["run_dir"]), target, "restored", f"steps {steps}"))
-    for name in SWEEP_FILES:      # the sweep's grid, so the report still lists the points never run
-        if (configs / name).is_file():
-            shutil.copy2(configs / name, dst / name)
+    if (configs / "multirun.yaml").is_file():     # the sweep's grid: the report lists the points never run
+        shutil.copy2(configs / "multirun.yaml", dst / "multirun.yaml")
     return out
 
 
