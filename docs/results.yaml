@@ -114,18 +114,25 @@ sections:
   - id: uvt_loss
     kind: report
     title: "The paper's loss vs the release's (uvt_loss)"
-    dirs: [outputs/sweeps/uvt_loss]
+    dirs: [outputs/sweeps/target_ablation, outputs/sweeps/uvt_loss]
     tables: [III]
     commands:
-      - python train.py -m +sweep=uvt_loss
+      - python train.py -m +sweep=target_ablation
+      - python train.py -m +sweep=uvt_loss variant=uvt_l1_release seed=0,1,2
     compare:
-      baseline: {variant: uvt_l2_paper}
-      against: [{variant: uvt_l1_release}]
+      baseline: {variant: uvt}
+      against: [{variant: uvt_l1_release}, {variant: uvt_l2_paper}]
       within: []
       tasks: ["(suite)"]
     text: >-
       The UVT policy loss as the paper writes it (L2 between predicted and target u_t, decode weight
-      gamma 0.5) against the authors' release (L1, decode weight 1.0), both on the regression head.
+      gamma 0.5) against the authors' release (L1, decode weight 1.0), both on the regression head. The
+      paper's side is target_ablation's uvt variant, whose target config is the paper's loss
+      (align_loss null = L2 for a regression head, decode_weight 0.5) with the same LAM, MVAE, backbone
+      and seeds; so the release's side runs at the same three seeds (the command above) instead of the
+      sweep's own one-seed pair (python train.py -m +sweep=uvt_loss, whose uvt_l2_paper job repeats
+      target_ablation's uvt seed 0 under another name). Table rows of the other target_ablation variants
+      are shown for context.
 
   - id: analysis
     kind: analysis
