@@ -129,7 +129,7 @@ sections:
       gamma 0.5) against the authors' release (L1, decode weight 1.0), both on the regression head. The
       paper's side is target_ablation's uvt variant, whose target config is the paper's loss
       (align_loss null = L2 for a regression head, decode_weight 0.5) with the same LAM, MVAE, backbone
-      and seeds; so the release's side runs at the same three seeds (the command above) instead of the
+      and seeds; so the release's side runs at the same three seeds (the second command) instead of the
       sweep's own one-seed pair (python train.py -m +sweep=uvt_loss, whose uvt_l2_paper job repeats
       target_ablation's uvt seed 0 under another name). Table rows of the other target_ablation variants
       are shown for context.
