@@ -1,0 +1,3 @@
+- variant=two_head_univla
+- seed=2
+- +sweep=target_ablation
