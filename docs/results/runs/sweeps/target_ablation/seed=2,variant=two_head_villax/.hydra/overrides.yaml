@@ -1,0 +1,3 @@
+- variant=two_head_villax
+- seed=2
+- +sweep=target_ablation
