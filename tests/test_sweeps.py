@@ -348,3 +348,16 @@ def test_other_ranks_resume_as_rank_zero_decided(tmp_path, monkeypatch):
     # rank 0 turned the finished job into a fresh run (rerun=true): resume=false for every rank
     SW.write_status(tmp_path, {"state": "running", "config_hash": h, "launch": "launch-1", "resume": False})
     assert SW._follow_rank_zero(cfg, tmp_path, h).resume is False
+
+
+def test_a_running_jobs_status_names_its_machine(tmp_path):
+    """The results page says where each job ran, the running ones included."""
+    seen = {}
+
+    def runner(cfg):
+        seen.update(SW.read_status(tmp_path / "run"))
+        return {"metrics": {}}
+
+    SW.run_job(OmegaConf.create({"paths": {"run_dir": str(tmp_path / "run")}, "seed": 0}), runner=runner)
+    assert seen["state"] == SW.RUNNING and seen["machine"]["cores"] >= 1
+    assert SW.read_status(tmp_path / "run")["state"] == SW.DONE

@@ -425,7 +425,7 @@ def _run_locked(cfg, runner, job: JobInfo, run_dir: Path, cfg_hash: str, conf: d
               "seconds": None, "attempt": int(prev.get("attempt", 0)) + 1 if not state.changed else 1,
               "host": socket.gethostname(), "pid": os.getpid(), "error": None, "traceback": None,
               "metrics": None, "resume": cfg.get("resume", "auto"), "launch": _launch_id(create=True),
-              "config": conf}
+              "config": conf, "machine": machine_info()}   # known from the start: a running job's page line names it
     write_status(run_dir, status)
     job.record(RUNNING)
     try:
