@@ -117,11 +117,11 @@ hydra:
     task:
     - +sweep=uvt_loss
     - variant=uvt_l1_release
-    - seed=1
+    - seed=2
   job:
     name: train
     chdir: false
-    override_dirname: seed=1,variant=uvt_l1_release
+    override_dirname: seed=2,variant=uvt_l1_release
     id: ???
     num: ???
     config_name: train
@@ -388,7 +388,7 @@ logger:
   progress_every_n_steps: null
   wandb: null
 run_name: uvt_loss
-seed: 1
+seed: 2
 upstream_seed: 0
 run_until: policy
 force: []

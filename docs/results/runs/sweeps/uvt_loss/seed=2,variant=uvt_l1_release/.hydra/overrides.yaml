@@ -1,0 +1,3 @@
+- variant=uvt_l1_release
+- +sweep=uvt_loss
+- seed=2
