@@ -58,7 +58,7 @@ def test_a_record_gives_the_report_the_same_numbers_and_keeps_no_checkpoint(tmp_
     b = build_report([rec], tmp_path / "rb")
     assert _summary(a) == _summary(b) and len(b.runs) == 4
     assert [i.why for i in b.issues] == [i.why for i in a.issues]     # same grid, nothing missing in either
-    # keeping again changes nothing
+    # a record is itself a run dir: it can be kept elsewhere as it is
     assert {k.action for k in keep(rec, tmp_path / "records2")} == {"kept"}
 
 

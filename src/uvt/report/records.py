@@ -31,7 +31,8 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from uvt.report.runs import ReportError, discover, is_run_dir, sweep_grid
+from uvt.eval.metrics import TABLE_COLUMNS
+from uvt.report.runs import ReportError, discover, is_run_dir, load_run, sweep_grid
 
 RECORDS_DIR = Path("docs/results/runs")
 OUTPUTS_DIR = Path("outputs")
@@ -48,14 +49,8 @@ class Kept:
 
 
 def _state(d: Path) -> str:
-    """done / failed / running / unfinished, read the way the report reads it."""
-    try:
-        st = json.loads((d / "status.json").read_text())
-    except (OSError, ValueError):
-        st = None
-    if isinstance(st, dict) and st.get("state"):
-        return str(st["state"])
-    return "done" if (d / "metrics.json").is_file() else "unfinished"
+    """done / failed / running / unfinished / not started, as the report reads it (``Run.state``)."""
+    return load_run(d).state
 
 
 def kept_files(run_dir: Path) -> list[Path]:
@@ -76,10 +71,14 @@ def _copy_tree(src: Path, dst: Path, files: list[Path]) -> None:
     """Replace ``dst`` by ``files`` of ``src``: built beside it, then swapped in by renames, so a kill
     leaves either the old record or the new one (and a ``.tmp``/``.old`` folder to sweep up)."""
     tmp = _tmp_for(dst)
-    for f in files:
-        (tmp / f).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(src / f, tmp / f)
+    _copy_files(src, tmp, files)
     _swap(tmp, dst)
+
+
+def _copy_files(src: Path, dst: Path, files: list[Path]) -> None:
+    for f in files:
+        (dst / f).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src / f, dst / f)
 
 
 def _tmp_for(dst: Path) -> Path:
@@ -146,10 +145,7 @@ def restore(src: Path, dst: Path) -> list[Kept]:
         if (target / "status.json").is_file() or (target / "metrics.json").is_file():
             out.append(Kept(r, target, "exists", f"{target} has its own status.json / metrics.json"))
             continue
-        files = kept_files(r)
-        for f in files:
-            (target / f).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(r / f, target / f)
+        _copy_files(r, target, kept_files(r))
         out.append(Kept(r, target, "restored", _state(r)))
     for root in _sweep_roots(src):
         t = dst / root.relative_to(src) / "multirun.yaml"
@@ -161,7 +157,9 @@ def restore(src: Path, dst: Path) -> list[Kept]:
 
 # -- records from a generated report ---------------------------------------------------------------
 COMPOSE_ONLY = ("dry_run=", "paths.")   # overrides of the dry run that composed a record's config again
-REPORT_ROWS = ("perturbation", "suite", "task", "n_trials", "full", "half", "success", "ci_low", "ci_high")
+# success_by_run.csv's columns that make a results_<step>.csv (uvt.eval.metrics.TABLE_COLUMNS, up to ci_high;
+# the report keeps no mean_steps / reasons)
+RESULTS_FROM_REPORT = {c: ("n_trials" if c == "trials" else c) for c in TABLE_COLUMNS[:TABLE_COLUMNS.index("ci_high") + 1]}
 
 
 def from_report(report_dir: Path, configs: Path, dst: Path, note: str = "") -> list[Kept]:
@@ -205,11 +203,10 @@ def from_report(report_dir: Path, configs: Path, dst: Path, note: str = "") -> l
         for s in steps:
             with (tmp / "eval" / f"results_{s}.csv").open("w", newline="") as fh:
                 w = csv.writer(fh)
-                w.writerow(["perturbation", "suite", "task", "trials", "full", "half", "success", "ci_low",
-                            "ci_high"])
+                w.writerow(RESULTS_FROM_REPORT)
                 for r in mine:
                     if int(r["step"]) == s:
-                        w.writerow([r[k] for k in REPORT_ROWS])
+                        w.writerow([r[k] for k in RESULTS_FROM_REPORT.values()])
         status = {"state": "done", "restored_from": str(rows_csv), "run_dir": run["run_dir"],
                   "steps": steps, "note": note or "run dir lost; wall time and metrics.json not kept"}
         h = _config_hash(cfg_dir / "config.yaml")
