@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import yaml
@@ -18,7 +19,7 @@ from test_report import COUNTS, _job, _score
 from uvt.eval.metrics import wilson_interval
 from uvt.report import ReportError
 from uvt.report import findings as F
-from uvt.report.results import build_results, load_spec
+from uvt.report.results import _times_line, build_results, job_intervals, job_times, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 PREFIX = "data.tasks=[Lift,Stack],eval.every_steps=[4]"
@@ -70,8 +71,9 @@ def repo(tmp_path_factory):
             d = _job(sweep, f"{PREFIX},seed={seed},target={target}", [f"seed={seed}", f"target={target}"],
                      {s: COUNTS[(target, seed, s)] for s in (4, 8)})
             st = json.loads((d / "status.json").read_text())
-            st.update(seconds=100.0 + seed, total_seconds=200.0 + seed, started=f"2026-01-0{seed + 1}T00:00:00",
-                      finished=f"2026-01-0{seed + 1}T01:00:00", attempt=2,
+            st.update(seconds=100.0 + seed, total_seconds=200.0 + seed, attempt=2,   # one after the other: none ran side by side
+                      started=f"2026-01-0{seed + 1}T0{int(target == 'uvt')}:00:00",
+                      finished=f"2026-01-0{seed + 1}T0{int(target == 'uvt')}:30:00",
                       machine={"host": "box", "cpu": "Test CPU", "cores": 2, "gpu": "none"})
             (d / "status.json").write_text(json.dumps(st))
     (root / "outputs" / "sweeps" / "later").mkdir(parents=True)     # launched dir, no job yet
@@ -125,6 +127,7 @@ def test_report_section_tables_times_and_verdicts(repo):
     # wall time: the jobs' total_seconds (both attempts), not the last attempt's seconds
     assert "**13 min 22 s** summed over the jobs that ended (4 done)" in sec      # 2 x (200 + 201) s
     assert "2 cores of Test CPU, no GPU (host box) — 4 job(s)" in sec
+    assert "ran while another job ran" not in sec           # the fixture's jobs ran one after the other
     # the suite cell of uvt at step 8 is the mean over seeds of the scores the counts give
     uvt8 = [_score(COUNTS[("uvt", s, 8)]) for s in (0, 1)]
     act8 = [_score(COUNTS[("action", s, 8)]) for s in (0, 1)]
@@ -135,6 +138,33 @@ def test_report_section_tables_times_and_verdicts(repo):
     summary_rows = [line for line in text.split("## At a glance")[1].split("## Default run")[0].splitlines()
                     if line.startswith("| [Ablation]")]
     assert len(summary_rows) == 1 and summary_rows[0].count("|") == 5
+
+
+def test_jobs_run_side_by_side_are_named(tmp_path):
+    """Two jobs of one host whose [started, finished] overlap are both counted as run side by side (with
+    a job of another section too); a job on another host, or one that started as the other finished,
+    is not. A job on fewer torch threads than cores says so in its machine line."""
+    def job(name, host, start, end, threads=2):
+        d = tmp_path / name
+        d.mkdir()
+        st = {"state": "done", "host": host, "started": f"2026-01-01T{start}", "finished": f"2026-01-01T{end}",
+              "seconds": 60.0, "machine": {"host": host, "cpu": "Test CPU", "cores": 2, "gpu": "none",
+                                           "torch_threads": threads}}
+        (d / "status.json").write_text(json.dumps(st))
+        return SimpleNamespace(path=d, status=st, restored=False, metrics={})
+
+    a = job("a", "box", "00:00:00", "01:00:00", threads=1)
+    b = job("b", "box", "00:30:00", "01:30:00", threads=1)      # overlaps a
+    c = job("c", "box", "01:30:00", "02:00:00")                 # starts as b ends
+    d = job("d", "other", "00:10:00", "00:20:00")               # same time as a, another machine
+    others = job_intervals([tmp_path])
+    t = job_times(SimpleNamespace(runs=[a, c, d]), others)
+    assert t["side_by_side"] == 1 and t["jobs"] == 3
+    assert t["machines"] == {"2 cores of Test CPU (torch on 1 thread), no GPU (host box)": 1,
+                             "2 cores of Test CPU, no GPU (host box)": 1, "2 cores of Test CPU, no GPU (host other)": 1}
+    assert "1 job(s) ran while another job ran on the same machine" in _times_line(t)
+    assert job_times(SimpleNamespace(runs=[a, b]), others)["side_by_side"] == 2
+    assert job_times(SimpleNamespace(runs=[a, b]))["side_by_side"] == 0   # nothing to compare against
 
 
 def test_unrun_sweep_and_analysis(repo):

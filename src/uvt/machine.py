@@ -46,4 +46,8 @@ def describe(info: dict) -> str:
     acc = "no GPU" if gpu in (None, "none") else f"GPU {gpu}"
     if gpu is None:
         acc = "GPU not recorded"
-    return f"{info.get('cores', '?')} cores of {info.get('cpu', 'an unrecorded CPU')}, {acc} (host {info.get('host', '?')})"
+    threads = info.get("torch_threads")
+    cores = info.get("cores")
+    # fewer torch threads than cores: jobs were run side by side (num_threads=1), which a reader should see
+    used = f" (torch on {threads} thread{'s' if threads != 1 else ''})" if threads and cores and threads < cores else ""
+    return f"{cores or '?'} cores of {info.get('cpu', 'an unrecorded CPU')}{used}, {acc} (host {info.get('host', '?')})"

@@ -107,11 +107,29 @@ def _git_commit(root: Path) -> str | None:
     return out.stdout.strip() or None
 
 
-def job_times(rep: Report) -> dict:
+def job_intervals(dirs: list[Path]) -> list[tuple[str, str, str, str]]:
+    """(run dir, host, started, finished) of every timed job below ``dirs``, from their status.json:
+    what :func:`job_times` checks a section's jobs against to tell which ran side by side."""
+    out = []
+    for d in dirs:
+        for f in sorted(Path(d).rglob("status.json")) if Path(d).is_dir() else []:
+            try:
+                st = json.loads(f.read_text())
+            except (OSError, ValueError):
+                continue
+            if st.get("started") and st.get("finished") and not st.get("restored_from"):
+                out.append((str(f.parent.resolve()), str(st.get("host", "?")), st["started"], st["finished"]))
+    return out
+
+
+def job_times(rep: Report, others: list[tuple[str, str, str, str]] = ()) -> dict:
     """Wall time of the jobs from their status.json: the sum over finished jobs of the seconds of all
     their attempts (``total_seconds``; older jobs: the last attempt's ``seconds``), the first start and
-    last finish, and the machines they ran on."""
+    last finish, the machines they ran on, and how many ran while another job of ``others``
+    (:func:`job_intervals`) ran on the same host: their seconds overlap, so the sum is more than the
+    time the sweep took."""
     total, n, failed, started, finished, machines, untimed, restored = 0.0, 0, 0, [], [], {}, 0, 0
+    side_by_side = 0
     for r in rep.runs:
         st = r.status or {}
         if r.restored:
@@ -134,13 +152,17 @@ def job_times(rep: Report) -> dict:
             started.append(st["started"])
         if st.get("finished"):
             finished.append(st["finished"])
+        if st.get("started") and st.get("finished"):
+            me, host = str(Path(r.path).resolve()), str(st.get("host", "?"))
+            side_by_side += any(d != me and h == host and a < st["finished"] and st["started"] < b
+                                for d, h, a, b in others)
         if r.status:
             m = st.get("machine")
             key = describe(m) if m else f"host {st.get('host', '?')} (machine not recorded)"
             machines[key] = machines.get(key, 0) + 1
     return {"seconds": total, "jobs": n, "failed": failed, "first_start": min(started) if started else None,
             "last_finish": max(finished) if finished else None, "machines": machines, "partly_timed": untimed,
-            "restored": restored}
+            "restored": restored, "side_by_side": side_by_side}
 
 
 def _times_line(t: dict) -> str:
@@ -157,6 +179,9 @@ def _times_line(t: dict) -> str:
     if t["partly_timed"]:
         line += (f"; {t['partly_timed']} of them resumed a killed attempt whose time was not recorded "
                  "(counted: the last attempt)")
+    if t.get("side_by_side"):
+        line += (f"; {t['side_by_side']} job(s) ran while another job ran on the same machine, so this sum "
+                 "is more than the elapsed time and their seconds are not those of a job run alone")
     line += "."
     if t["machines"]:
         line += " Ran on: " + "; ".join(f"{k} — {v} job(s)" for k, v in t["machines"].items()) + "."
@@ -181,10 +206,14 @@ def _kept(live: Path, root: Path, records: Mapping) -> Path:
     return rec
 
 
-def _report_section(sec: dict, root: Path, page: Path, docs_out: Path, progress: bool,
-                    tally: dict, records: Mapping | None = None) -> list[str]:
+def _section_dirs(sec: dict, root: Path, records: Mapping | None) -> list[Path]:
+    """The dirs a report section reads: its runs' records (kept first) or, without records, the dirs."""
+    return [_kept(root / d, root, records) for d in sec["dirs"]] if records else [root / d for d in sec["dirs"]]
+
+
+def _report_section(sec: dict, dirs: list[Path], root: Path, page: Path, docs_out: Path, progress: bool,
+                    tally: dict, others: list) -> list[str]:
     L = [f"## {sec['title']}", "", *_text(sec)]
-    dirs = [_kept(root / d, root, records) for d in sec["dirs"]] if records else [root / d for d in sec["dirs"]]
     present = [d for d in dirs if _has_runs(d)]
     cmds = sec.get("commands") or []
     if not present:
@@ -199,7 +228,7 @@ def _report_section(sec: dict, root: Path, page: Path, docs_out: Path, progress:
         return L + [f"**Not run yet:** {len(rep.runs)} job director{'y' if len(rep.runs) == 1 else 'ies'}, "
                     "none has evaluated a policy so far.", ""]
     L.append(f"Read {len(rep.runs)} run(s), {done} finished; full report: [{_rel(out / 'report.md', page)}]"
-             f"({_rel(out / 'report.md', page)}) (tables as CSV next to it). " + _times_line(job_times(rep)))
+             f"({_rel(out / 'report.md', page)}) (tables as CSV next to it). " + _times_line(job_times(rep, others)))
     L.append("")
     tables = sec.get("tables") or ["III"]
     for kind in tables:
@@ -447,9 +476,14 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
          "read from the runs' files. Page made on: " + describe(machine_info()) + ".", "",
          *_text(spec)]
     body, tally = [], {}
+    # every section's runs first (kept as records), so each section can tell which of its jobs ran
+    # side by side with any job on the page
+    reports = [sec for sec in spec["sections"] if sec["kind"] == "report"]
+    dirs = {id(sec): _section_dirs(sec, root, spec.get("records")) for sec in reports}
+    others = job_intervals(list(dict.fromkeys(d for ds in dirs.values() for d in ds)))
     for sec in spec["sections"]:
         if sec["kind"] == "report":
-            body += _report_section(sec, root, page, docs_out, progress, tally, spec.get("records"))
+            body += _report_section(sec, dirs[id(sec)], root, page, docs_out, progress, tally, others)
         elif sec["kind"] == "run":
             body += _run_section(sec, root, page)
         else:
