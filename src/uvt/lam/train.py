@@ -16,6 +16,8 @@ from pathlib import Path
 
 import lightning as L
 
+from uvt.loggers import progress_bar
+
 from .batch import lam_inputs
 from .build import _plain, save_lam
 from .metrics import lam_quality_metrics
@@ -66,6 +68,8 @@ def train_lam(lam_cfg, train_loader, val_loader, *, max_steps: int, out_dir: str
                   gradient_clip_val=float((cfg.get("optim") or {}).get("grad_clip", 1.0)),
                   logger=L.pytorch.loggers.CSVLogger(str(out), name="logs"))
     kwargs.update(trainer_kwargs or {})
+    if kwargs.get("enable_progress_bar", True):    # a bar on a terminal, log lines with it/s and ETA otherwise
+        kwargs["callbacks"] = [*kwargs.get("callbacks", []), progress_bar({}, int(max_steps))]
     trainer = L.Trainer(**kwargs)
     start = time.perf_counter()
     validate = val_loader is not None and kwargs.get("limit_val_batches", 0) not in (0, 0.0)

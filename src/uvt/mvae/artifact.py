@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from uvt.data.normalize import quantile_stats
+from uvt.loggers import progress_bar
 from uvt.mvae.data import PairedChunks, PairedDataModule, batch_loader
 from uvt.mvae.model import MVAE
 from uvt.mvae.module import MVAEModule
@@ -70,6 +71,8 @@ def train_mvae(train: PairedChunks, val: PairedChunks, model_cfg: dict, loss_cfg
     # Validate every `val_every` optimiser steps regardless of epoch length.
     kw["val_check_interval"] = kw.get("val_check_interval") or min(val_every, max_steps)
     kw["callbacks"] = [ckpt_cb, *kw.get("callbacks", [])]
+    if kw.get("enable_progress_bar", True):        # a bar on a terminal, log lines with it/s and ETA otherwise
+        kw["callbacks"].append(progress_bar({}, int(max_steps)))
     trainer = L.Trainer(**kw)
     t0 = time.time()
     trainer.fit(module, datamodule=dm)
