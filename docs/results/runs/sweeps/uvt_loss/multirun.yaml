@@ -118,6 +118,7 @@ hydra:
     - +sweep=uvt_loss
     - variant=uvt_l1_release
     - seed=2
+    - num_threads=1
   job:
     name: train
     chdir: false
@@ -392,7 +393,7 @@ seed: 2
 upstream_seed: 0
 run_until: policy
 force: []
-num_threads: null
+num_threads: 1
 resume: auto
 dry_run: false
 rerun: false

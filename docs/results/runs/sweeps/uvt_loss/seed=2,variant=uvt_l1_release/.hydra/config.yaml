@@ -201,7 +201,7 @@ seed: 2
 upstream_seed: 0
 run_until: policy
 force: []
-num_threads: null
+num_threads: 1
 resume: auto
 dry_run: false
 rerun: false

@@ -1,3 +1,4 @@
 - variant=uvt_l1_release
 - +sweep=uvt_loss
 - seed=2
+- num_threads=1

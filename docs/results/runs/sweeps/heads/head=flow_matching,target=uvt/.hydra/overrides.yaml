@@ -1,0 +1,5 @@
+- head=flow_matching
+- target=uvt
+- +sweep=heads
+- num_threads=1
+- dry_run=True

@@ -1,0 +1,4 @@
+- head=regression
+- target=action
+- +sweep=heads
+- num_threads=1
