@@ -83,6 +83,17 @@ def test_a_finished_record_is_not_replaced_by_an_unfinished_run(tmp_path):
     assert not [p for p in rec.iterdir() if p.name.startswith(".")]      # no temp folder left behind
 
 
+def test_a_point_that_never_started_is_not_kept(tmp_path):
+    live = _sweep(tmp_path / "outputs" / "sweeps" / "abl")
+    composed = live / f"{PREFIX},seed=2,target=uvt"            # a dry run's config, nothing ran
+    (composed / ".hydra").mkdir(parents=True)
+    shutil.copy2(live / f"{PREFIX},seed=0,target=uvt" / ".hydra" / "config.yaml", composed / ".hydra")
+    got = {k.dst.name: k for k in keep(live, tmp_path / "records")}
+    assert got[composed.name].action == "left" and "never started" in got[composed.name].why
+    assert not (tmp_path / "records" / composed.name).exists()
+    assert [k.action for n, k in sorted(got.items()) if n != composed.name] == ["kept"] * 4
+
+
 def test_restore_lets_a_relaunched_sweep_skip_the_finished_jobs(tmp_path):
     live = _sweep(tmp_path / "outputs" / "sweeps" / "abl")
     job = live / f"{PREFIX},seed=0,target=uvt"

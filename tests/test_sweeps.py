@@ -226,6 +226,34 @@ def test_skip_logic(tmp_path):
     assert SW.job_state(run, h).state == SW.PARTIAL
 
 
+def test_each_launch_keeps_its_own_job_records(tmp_path):
+    """A second launch into a sweep dir (a dry run, other seeds from another shell) must not wipe the
+    job table of one still running; the records of an ended launch (dead pid) and old flat records go."""
+    import socket
+
+    cfg = OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}}, "dry_run": False})
+    jobs = tmp_path / SW.JOBS_DIR
+    host = socket.gethostname()
+    live = jobs / f"{host}-{os.getppid()}"                  # another launch, still running
+    live.mkdir(parents=True)
+    (live / "0.json").write_text(json.dumps({"num": 0, "outcome": "done"}))
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    ended = jobs / f"{host}-{dead.pid}"
+    ended.mkdir()
+    (ended / "0.json").write_text("{}")
+    (jobs / "3.json").write_text("{}")                      # an older version's flat record
+    cb = SW.SweepCallback(exit_on_failure=False)
+    try:
+        cb.on_multirun_start(cfg)
+        assert cb.records_dir == jobs / f"{host}-{os.getpid()}" and cb.records_dir.is_dir()
+        assert os.environ[SW.RECORDS_ENV] == str(cb.records_dir)
+    finally:
+        os.environ.pop(SW.RECORDS_ENV, None)
+    assert (live / "0.json").is_file() and not ended.exists() and not (jobs / "3.json").exists()
+    assert SW.read_records(cb.records_dir) == []
+
+
 # --- real multiruns ----------------------------------------------------------------------------
 
 SMOKE = ["+experiment=smoke", "data.demos_per_task=2", "eval=none", "num_threads=1",
@@ -289,8 +317,13 @@ def test_relaunch_skips_finished_jobs_and_resumes_a_killed_one(multirun):
     (killed / "policy.ckpt").unlink()
     assert (killed / "checkpoints" / "last.ckpt").is_file()
 
+    saved = {d: (d / ".hydra" / "config.yaml").read_text() for d in dirs.values()}
+    grid = (tmp / "out" / "sweeps" / "fail" / "multirun.yaml").read_text()
     dry = _train(tmp, "-m", *SMOKE, *POINTS, "run_name=fail", "dry_run=true", cache=tmp / "cache", check=0)
     assert [s for _, s, _ in _dry_lines(dry.stdout)] == ["done", "failed", "partial", "failed"]
+    # a dry run only reads started jobs: their saved configs and the launch's grid stay as they were
+    assert {d: (d / ".hydra" / "config.yaml").read_text() for d in dirs.values()} == saved
+    assert (tmp / "out" / "sweeps" / "fail" / "multirun.yaml").read_text() == grid
 
     # the same command (threads and progress bar are not part of a job's identity)
     res = _train(tmp, "-m", *[a for a in SMOKE if not a.startswith(("num_threads", "trainer."))], *POINTS,

@@ -5,6 +5,8 @@ run:
 sweep:
   dir: ${paths.output_dir}/sweeps/${run_name}
   subdir: ${hydra.job.override_dirname}
+# A dry run leaves the saved config of a started job alone (uvt._dry_run_subdir).
+output_subdir: ${uvt.dry_run_subdir:${dry_run},${hydra.runtime.output_dir}}
 job:
   chdir: false
   config:

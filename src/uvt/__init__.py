@@ -10,3 +10,18 @@ __version__ = "0.1.0"
 # before Hydra has a job too, which the sweep directory of a multirun needs (conf/paths/default.yaml).
 if not OmegaConf.has_resolver("uvt.cwd"):
     OmegaConf.register_new_resolver("uvt.cwd", os.getcwd)
+
+
+def _dry_run_subdir(dry_run, output_dir) -> str | None:
+    """``hydra.output_subdir``: ``.hydra``, except in a dry run over a job that has started (its
+    ``status.json`` exists): a dry run only reads such a job and must not replace its saved config.
+    Never-started points still get ``.hydra`` (``uvt.report.records from-report --configs`` reads it)."""
+    from pathlib import Path
+
+    if dry_run and (Path(str(output_dir)) / "status.json").is_file():
+        return None
+    return ".hydra"
+
+
+if not OmegaConf.has_resolver("uvt.dry_run_subdir"):
+    OmegaConf.register_new_resolver("uvt.dry_run_subdir", _dry_run_subdir)

@@ -30,6 +30,7 @@ import hashlib
 import json
 import logging
 import os
+import shutil
 import socket
 import sys
 import time
@@ -48,7 +49,7 @@ log = logging.getLogger(__name__)
 
 STATUS_FILE = "status.json"
 LOCK_FILE = ".job.lock"
-JOBS_DIR = ".jobs"                 # in the sweep dir: one record per job of the current multirun
+JOBS_DIR = ".jobs"                 # in the sweep dir: <host>-<pid>/ per launch, one record per job of it
 RECORDS_ENV = "UVT_SWEEP_RECORDS"  # set by SweepCallback: where the jobs of this multirun write their records
 SUMMARY_FILE = "summary.json"      # in the sweep dir, written at the end of a (non-dry) multirun
 LOCK_WAIT_S = 5.0                  # how long a job waits for another process's lock on its run dir
@@ -518,6 +519,32 @@ def _with_lock_check(run_dir: Path, state: JobState) -> JobState:
 
 # --- the end-of-multirun summary ---------------------------------------------------------------
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:      # someone else's process: alive
+        return True
+    return True
+
+
+def clear_stale_records(root: Path) -> None:
+    """Remove the job records in ``root`` (``<sweep dir>/.jobs``) of launches that ended: the
+    ``<host>-<pid>`` dirs of this host whose process is gone, and the flat ``*.json`` of older
+    versions. Records of a live launch, or of another host's, stay."""
+    if not root.is_dir():
+        return
+    host = socket.gethostname()
+    for p in root.iterdir():
+        if p.is_file() and p.suffix == ".json":
+            p.unlink(missing_ok=True)
+            continue
+        h, _, pid = p.name.rpartition("-")
+        if p.is_dir() and h == host and pid.isdigit() and not _pid_alive(int(pid)):
+            shutil.rmtree(p, ignore_errors=True)
+
+
 def read_records(records_dir: str | os.PathLike) -> list[dict]:
     d = Path(records_dir)
     recs = []
@@ -602,27 +629,40 @@ class SweepCallback(_HydraCallback):
     def __init__(self, exit_on_failure: bool = True) -> None:
         self.exit_on_failure = exit_on_failure
         self.started = None
+        self.records_dir: Path | None = None
+        self.saved_grid: str | None = None
 
     @staticmethod
     def _sweep_dir(config: DictConfig) -> Path:
         return Path(str(config.hydra.sweep.dir))
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        d = self._sweep_dir(config) / JOBS_DIR
+        # One records dir per launch (<sweep dir>/.jobs/<host>-<pid>), so that a second launch into the
+        # same sweep dir (a dry run, the other seeds in another shell) does not wipe this one's table.
+        root = self._sweep_dir(config) / JOBS_DIR
+        clear_stale_records(root)
+        d = root / f"{socket.gethostname()}-{os.getpid()}"
         if d.is_dir():
             for p in d.glob("*.json"):
                 p.unlink(missing_ok=True)
         d.mkdir(parents=True, exist_ok=True)
+        self.records_dir = d
         os.environ[RECORDS_ENV] = str(d)   # inherited by joblib workers and (sbatch --export=ALL) SLURM jobs
         self.started = _now()
+        # Hydra's sweeper saves multirun.yaml next: a dry run puts the launch's own one back at the end
+        grid = self._sweep_dir(config) / "multirun.yaml"
+        self.saved_grid = grid.read_text() if config.get("dry_run") and grid.is_file() else None
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         sweep_dir = self._sweep_dir(config)
         dry = bool(config.get("dry_run"))
-        records = read_records(sweep_dir / JOBS_DIR)
+        d = self.records_dir or sweep_dir / JOBS_DIR
+        records = read_records(d)
         os.environ.pop(RECORDS_ENV, None)
+        if dry and self.saved_grid is not None:
+            write_text_atomic(sweep_dir / "multirun.yaml", self.saved_grid)
         if not records:
-            log.warning("no job records in %s (did the jobs run train.py's task function?)", sweep_dir / JOBS_DIR)
+            log.warning("no job records in %s (did the jobs run train.py's task function?)", d)
             return
         counts = print_summary(records, sweep_dir, dry)
         if dry:

@@ -1,5 +1,0 @@
-- head=flow_matching
-- target=action
-- +sweep=heads
-- num_threads=1
-- dry_run=True

@@ -1,5 +1,0 @@
-- head=regression
-- target=uvt
-- +sweep=heads
-- num_threads=1
-- dry_run=True
