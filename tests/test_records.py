@@ -89,7 +89,7 @@ def test_a_point_that_never_started_is_not_kept(tmp_path):
     (composed / ".hydra").mkdir(parents=True)
     shutil.copy2(live / f"{PREFIX},seed=0,target=uvt" / ".hydra" / "config.yaml", composed / ".hydra")
     got = {k.dst.name: k for k in keep(live, tmp_path / "records")}
-    assert got[composed.name].action == "left" and "never started" in got[composed.name].why
+    assert got[composed.name].action == "not kept" and "never started" in got[composed.name].why
     assert not (tmp_path / "records" / composed.name).exists()
     assert [k.action for n, k in sorted(got.items()) if n != composed.name] == ["kept"] * 4
 

@@ -391,6 +391,8 @@ def test_a_running_jobs_status_names_its_machine(tmp_path):
         seen.update(SW.read_status(tmp_path / "run"))
         return {"metrics": {}}
 
-    SW.run_job(OmegaConf.create({"paths": {"run_dir": str(tmp_path / "run")}, "seed": 0}), runner=runner)
+    SW.run_job(OmegaConf.create({"paths": {"run_dir": str(tmp_path / "run")}, "seed": 0, "num_threads": 1}),
+               runner=runner)
     assert seen["state"] == SW.RUNNING and seen["machine"]["cores"] >= 1
+    assert seen["machine"]["torch_threads"] == 1      # the threads the job asked for, set after this status
     assert SW.read_status(tmp_path / "run")["state"] == SW.DONE

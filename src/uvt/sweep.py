@@ -426,7 +426,7 @@ def _run_locked(cfg, runner, job: JobInfo, run_dir: Path, cfg_hash: str, conf: d
               "seconds": None, "attempt": int(prev.get("attempt", 0)) + 1 if not state.changed else 1,
               "host": socket.gethostname(), "pid": os.getpid(), "error": None, "traceback": None,
               "metrics": None, "resume": cfg.get("resume", "auto"), "launch": _launch_id(create=True),
-              "config": conf, "machine": machine_info()}   # known from the start: a running job's page line names it
+              "config": conf, "machine": _machine(cfg)}   # known from the start: a running job's page line names it
     write_status(run_dir, status)
     job.record(RUNNING)
     try:
@@ -453,6 +453,15 @@ def _run_locked(cfg, runner, job: JobInfo, run_dir: Path, cfg_hash: str, conf: d
     write_status(run_dir, status)
     job.record(DONE, seconds=status["seconds"], **headline(metrics))
     return _objective(cfg, metrics) if cfg.get("objective") else summary
+
+
+def _machine(cfg: DictConfig) -> dict:
+    """``machine_info()`` of a job about to start: with the torch threads ``num_threads`` asks for,
+    which uvt.pipeline.run sets only after this status is written."""
+    info = machine_info()
+    if cfg.get("num_threads"):
+        info["torch_threads"] = int(cfg.num_threads)
+    return info
 
 
 LAUNCH_ENV = "UVT_LAUNCH_ID"

@@ -109,7 +109,7 @@ def keep(src: Path, dst: Path) -> list[Kept]:
         target = dst / r.relative_to(src)
         if not ((r / "status.json").is_file() or (r / "metrics.json").is_file()):
             # only a config: a point a dry run composed, never started; nothing to report yet
-            out.append(Kept(r, target, "left", "never started (no status.json or metrics.json)"))
+            out.append(Kept(r, target, "not kept", "never started (no status.json or metrics.json)"))
             continue
         files = kept_files(r)
         if target.is_dir() and _same(r, target, files):

@@ -111,18 +111,18 @@ hydra:
   callbacks:
     uvt_sweep:
       _target_: uvt.sweep.SweepCallback
-  output_subdir: .hydra
+  output_subdir: ${uvt.dry_run_subdir:${dry_run},${hydra.runtime.output_dir}}
   overrides:
     hydra:
     - hydra.mode=MULTIRUN
     task:
     - +sweep=step_budget
-    - seed=0
+    - seed=1
     - num_threads=1
   job:
     name: train
     chdir: false
-    override_dirname: seed=0
+    override_dirname: seed=1
     id: ???
     num: ???
     config_name: train
@@ -428,7 +428,7 @@ logger:
   progress_every_n_steps: null
   wandb: null
 run_name: step_budget
-seed: 0
+seed: 1
 upstream_seed: 0
 run_until: policy
 force: []
