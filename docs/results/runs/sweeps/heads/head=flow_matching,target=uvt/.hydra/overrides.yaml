@@ -1,0 +1,4 @@
+- head=flow_matching
+- target=uvt
+- +sweep=heads
+- num_threads=1
