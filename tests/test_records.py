@@ -103,11 +103,14 @@ def test_restore_lets_a_relaunched_sweep_skip_the_finished_jobs(tmp_path):
     (job / "status.json").write_text(json.dumps({**st, "config_hash": h}))
     rec = tmp_path / "records"
     keep(live, rec)
+    killed = rec / f"{PREFIX},seed=1,target=action"          # a job that was running when its machine went
+    SW.write_status(killed, {**json.loads((killed / "status.json").read_text()), "state": "running"})
     fresh = tmp_path / "new_machine" / "outputs"
     (fresh / f"{PREFIX},seed=1,target=uvt").mkdir(parents=True)
     (fresh / f"{PREFIX},seed=1,target=uvt" / "status.json").write_text('{"state": "running"}')
     got = {k.dst.name: k.action for k in restore(rec, fresh)}
     assert got[job.name] == "restored" and got[f"{PREFIX},seed=1,target=uvt"] == "exists"
+    assert got[killed.name] == "not restored" and not (fresh / killed.name).exists()   # it runs again
     assert json.loads((fresh / f"{PREFIX},seed=1,target=uvt" / "status.json").read_text()) == {"state": "running"}
     state = SW.job_state(fresh / job.name, h, cfg)
     assert state.state == SW.DONE and SW.decide(state).run is False

@@ -139,8 +139,10 @@ def _grid_size(root: Path) -> int:
 
 
 def restore(src: Path, dst: Path) -> list[Kept]:
-    """Copy records from ``src`` back to ``dst`` (an ``outputs/`` tree) where no job dir has a
-    ``status.json`` yet; never touches a job dir that already has one."""
+    """Copy the finished records from ``src`` back to ``dst`` (an ``outputs/`` tree) where no job dir
+    has a ``status.json`` yet; never touches a job dir that already has one. An unfinished record
+    (running, failed) is not restored: it holds no checkpoint to resume from, so its job simply runs
+    again."""
     src, dst = Path(src), Path(dst)
     runs, _ = discover([src])
     out = []
@@ -148,6 +150,9 @@ def restore(src: Path, dst: Path) -> list[Kept]:
         target = dst / r.relative_to(src)
         if (target / "status.json").is_file() or (target / "metrics.json").is_file():
             out.append(Kept(r, target, "exists", f"{target} has its own status.json / metrics.json"))
+            continue
+        if _state(r) != "done":
+            out.append(Kept(r, target, "not restored", f"state {_state(r)}: no checkpoint kept, the job runs again"))
             continue
         _copy_files(r, target, kept_files(r))
         out.append(Kept(r, target, "restored", _state(r)))
