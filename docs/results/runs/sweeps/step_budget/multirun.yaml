@@ -117,12 +117,12 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - +sweep=step_budget
-    - seed=1
+    - seed=0
     - num_threads=1
   job:
     name: train
     chdir: false
-    override_dirname: seed=1
+    override_dirname: seed=0
     id: ???
     num: ???
     config_name: train
@@ -428,7 +428,7 @@ logger:
   progress_every_n_steps: null
   wandb: null
 run_name: step_budget
-seed: 1
+seed: 0
 upstream_seed: 0
 run_until: policy
 force: []
