@@ -1,6 +1,7 @@
 """uvt: Unified Visuomotor Targets for training vision-language-action robot policies."""
 
 import os
+from pathlib import Path
 
 from omegaconf import OmegaConf
 
@@ -16,8 +17,6 @@ def _dry_run_subdir(dry_run, output_dir) -> str | None:
     """``hydra.output_subdir``: ``.hydra``, except in a dry run over a job that has started (its
     ``status.json`` exists): a dry run only reads such a job and must not replace its saved config.
     Never-started points still get ``.hydra`` (``uvt.report.records from-report --configs`` reads it)."""
-    from pathlib import Path
-
     if dry_run and (Path(str(output_dir)) / "status.json").is_file():
         return None
     return ".hydra"

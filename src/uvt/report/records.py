@@ -107,15 +107,15 @@ def keep(src: Path, dst: Path) -> list[Kept]:
     out = []
     for r in runs:
         target = dst / r.relative_to(src)
-        if not ((r / "status.json").is_file() or (r / "metrics.json").is_file()):
-            # only a config: a point a dry run composed, never started; nothing to report yet
-            out.append(Kept(r, target, "not kept", "never started (no status.json or metrics.json)"))
+        mine = _state(r)
+        if mine == "not started":       # only a config (a point a dry run composed): nothing to report yet
+            out.append(Kept(r, target, "not kept", "never started (only its .hydra config)"))
             continue
         files = kept_files(r)
         if target.is_dir() and _same(r, target, files):
             out.append(Kept(r, target, "unchanged"))
             continue
-        mine, theirs = _state(r), (_state(target) if is_run_dir(target) else None)
+        theirs = _state(target) if is_run_dir(target) else None
         if theirs == "done" and mine != "done":
             out.append(Kept(r, target, "left", f"the record is done, the run is {mine}"))
             continue
@@ -151,11 +151,12 @@ def restore(src: Path, dst: Path) -> list[Kept]:
         if (target / "status.json").is_file() or (target / "metrics.json").is_file():
             out.append(Kept(r, target, "exists", f"{target} has its own status.json / metrics.json"))
             continue
-        if _state(r) != "done":
-            out.append(Kept(r, target, "not restored", f"state {_state(r)}: no checkpoint kept, the job runs again"))
+        state = _state(r)
+        if state != "done":
+            out.append(Kept(r, target, "not restored", f"state {state}: no checkpoint kept, the job runs again"))
             continue
         _copy_files(r, target, kept_files(r))
-        out.append(Kept(r, target, "restored", _state(r)))
+        out.append(Kept(r, target, "restored", state))
     for root in _sweep_roots(src):
         t = dst / root.relative_to(src) / "multirun.yaml"
         if not t.exists():
