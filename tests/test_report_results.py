@@ -45,6 +45,11 @@ def test_verdicts_use_the_hull_of_the_seed_and_episode_intervals():
     assert cmp.welch_p == pytest.approx(stats.ttest_ind([0.3, 0.5, 0.7], [0.1, 0.2, 0.3], equal_var=False).pvalue)
     assert cmp.diff == pytest.approx(0.3)
     assert "+30.0 points" in F.sentence(cmp) and "intervals overlap" in F.sentence(cmp)
+    # the sentence names the interval the verdict used where it is wider than the t-interval shown
+    lo, hi = wilson_interval(3, 30)
+    assert f"judged on [{100 * lo:.1f} %, {100 * hi:.1f} %], widened by the Wilson interval of its 30 pooled trials" \
+        in F.sentence(c)
+    assert "judged on" not in F.sentence(cmp)      # both t-intervals already hold their Wilson intervals
     single = _row(0.5, 0.2, 0.8, [0.5], ci="wilson_1_seed")
     assert F.Comparison("uvt", "action", "s", "(suite)", "none", 4, single, b).welch_p is None
 

@@ -14,6 +14,7 @@ when both sides have two seeds or more. Non-overlap of two 95 % intervals is the
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -58,9 +59,11 @@ class Comparison:
             return None
         from scipy import stats
 
-        if _var(xa) == 0 and _var(xb) == 0:
+        if _var(xa) < 1e-12 and _var(xb) < 1e-12:      # seeds that agree up to float rounding
             return 1.0 if math.isclose(sum(xa) / len(xa), sum(xb) / len(xb)) else 0.0
-        return float(stats.ttest_ind(xa, xb, equal_var=False).pvalue)
+        with warnings.catch_warnings():     # one side's seeds agree: scipy warns, the Welch p is still right
+            warnings.filterwarnings("ignore", "Precision loss occurred", RuntimeWarning)
+            return float(stats.ttest_ind(xa, xb, equal_var=False).pvalue)
 
 
 def verdict_interval(row: Mapping) -> tuple[float, float]:
@@ -125,7 +128,12 @@ def _pct(x: float) -> str:
 def _cell(row: Mapping) -> str:
     seeds = f"{row['n_seeds']} seed{'s' if row['n_seeds'] != 1 else ''}"
     kind = ", Wilson CI of one seed's trials" if row.get("ci") == CI_WILSON else ""
-    return f"{_pct(row['mean'])} [{_pct(row['ci_low'])}, {_pct(row['ci_high'])}] ({seeds}{kind})"
+    lo, hi = verdict_interval(row)
+    # the verdict reads the hull: say so where it is wider than the interval shown, or a reader sees
+    # two separate t-intervals next to "intervals overlap"
+    judged = "" if (lo, hi) == (row["ci_low"], row["ci_high"]) else \
+        f"; judged on [{_pct(lo)}, {_pct(hi)}], widened by the Wilson interval of its {int(row.get('n_trials') or 0)} pooled trials"
+    return f"{_pct(row['mean'])} [{_pct(row['ci_low'])}, {_pct(row['ci_high'])}] ({seeds}{kind}{judged})"
 
 
 def sentence(c: Comparison, names: Mapping[str, str] | None = None) -> str:

@@ -111,7 +111,7 @@ hydra:
   callbacks:
     uvt_sweep:
       _target_: uvt.sweep.SweepCallback
-  output_subdir: .hydra
+  output_subdir: ${uvt.dry_run_subdir:${dry_run},${hydra.runtime.output_dir}}
   overrides:
     hydra:
     - hydra.mode=MULTIRUN

@@ -117,12 +117,11 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - +sweep=step_budget
-    - seed=0
     - num_threads=1
   job:
     name: train
     chdir: false
-    override_dirname: seed=0
+    override_dirname: ''
     id: ???
     num: ???
     config_name: train

@@ -1,0 +1,4 @@
+- head=regression
+- target=uvt
+- +sweep=heads
+- num_threads=1

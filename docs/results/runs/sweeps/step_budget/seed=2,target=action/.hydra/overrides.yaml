@@ -1,0 +1,4 @@
+- target=action
+- seed=2
+- +sweep=step_budget
+- num_threads=1
