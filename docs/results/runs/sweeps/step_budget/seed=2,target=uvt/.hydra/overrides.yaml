@@ -1,0 +1,4 @@
+- target=uvt
+- seed=2
+- +sweep=step_budget
+- num_threads=1
