@@ -391,3 +391,26 @@ def test_axis_angle_to_quat():
     np.testing.assert_allclose(q[0], [0, 0, 0, 1])
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
     np.testing.assert_allclose(q, Rotation.from_rotvec(aa).as_quat(), atol=1e-12)
+
+
+def test_demo_stage_validates_the_cameras_it_recorded(tmp_path, monkeypatch):
+    """data.cameras other than the default pair (bimanual: frontview) pass the demos stage's check."""
+    from omegaconf import OmegaConf
+
+    import uvt.sim.collect
+    from uvt.stages import build_demos
+
+    def collect(suite, out, **kw):         # records frontview and the wrist camera
+        d = demo_arrays(4, np.random.default_rng(0))
+        d["obs"]["frontview_image"] = d["obs"].pop("agentview_image")
+        with _writer(out / "Lift.hdf5") as w:
+            w.add_demo(0, **d)
+            return [w.finalize()]
+
+    monkeypatch.setattr(uvt.sim.collect, "collect_suite", collect)
+    data = {"suite": "single_arm", "tasks": None, "demos_per_task": 1, "image_size": H, "seed": 0,
+            "cameras": ["frontview", "robot0_eye_in_hand"], "workers": 1, "train_fraction": 1.0}
+    assert build_demos(OmegaConf.create({"data": data}), tmp_path)["tasks"]["Lift"]["demos"] == 1
+    data["cameras"] = ["agentview", "robot0_eye_in_hand"]     # a camera the file lacks is still refused
+    with pytest.raises(DemoFileError, match="key 'obs/agentview_image' missing"):
+        build_demos(OmegaConf.create({"data": data}), tmp_path / "again")

@@ -321,10 +321,12 @@ def build_demos(cfg: DictConfig, out: Path) -> dict:
                           image_size=int(d["image_size"]), cameras=tuple(d["cameras"]), seed=int(d["seed"]),
                           workers=d.get("workers"), train_fraction=float(d["train_fraction"]))
     from uvt.data.hdf5 import validate_file
+    from uvt.data.keymap import make_key_map
 
+    key_map = make_key_map(None, d["cameras"])     # the cameras just recorded, not the default pair
     summary = {}
     for p in paths:
-        s = validate_file(p)
+        s = validate_file(p, key_map)
         summary[s.task] = {"demos": s.num_demos, "samples": s.num_samples, "attempts": s.attempts,
                            "failures": s.failures}
     return {"tasks": summary, "demos": sum(v["demos"] for v in summary.values()),
