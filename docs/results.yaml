@@ -111,6 +111,27 @@ sections:
       docs/perturbations.md) at both budgets, fewer trials per condition (the sweep's yaml says how many).
       The paper's claim is that u_t makes the policy more robust to such shifts.
 
+  - id: bimanual
+    kind: report
+    title: "Bimanual suite: action vs UVT on two arms (bimanual)"
+    dirs: [outputs/sweeps/bimanual]
+    tables: [I]
+    commands:
+      - python train.py -m +sweep=bimanual
+    compare:
+      baseline: {target: action}
+      against: [{target: uvt}]
+    text: >-
+      The paper's real dual-arm tasks, simulated (docs/bimanual.md): TwoArmLift (synchronisation),
+      TwoArmHandover (cooperation) and TwoArmPegInHole (precision), two Pandas side by side, 50 scripted
+      demos per task, frontview and the right arm's wrist camera at 64 px, mixed 14-d and 12-d actions.
+      The VLA-Adapter-like policy at the benchmark's budgets and trials, trained on the action chunk and
+      on u_t (a UniVLA-like LAM and an MVAE trained on these demos). One seed per target (the budget of
+      this sitting; the sweep's yaml says how to add seeds), so each interval is the Wilson interval of
+      one seed's trials and says nothing about seed-to-seed spread. The paper scores Lift Pot with full
+      success only; the other two tasks count half successes as 0.5 (each run's evaluation table, under
+      docs/results/runs/, counts full and half apart).
+
   - id: uvt_loss
     kind: report
     title: "The paper's loss vs the release's (uvt_loss)"

@@ -24,7 +24,8 @@ SWEEPS = ROOT / "sweeps"
 SW.register_sweeps(SWEEPS)
 
 # sweep -> number of jobs (the counts; docs/sweeps.md lists the same)
-GRID_SWEEPS = {"target_ablation": 12, "step_budget": 6, "gamma": 5, "latent_dim": 4, "uvt_loss": 2, "heads": 4}
+GRID_SWEEPS = {"target_ablation": 12, "step_budget": 6, "gamma": 5, "latent_dim": 4, "uvt_loss": 2, "heads": 4,
+               "bimanual": 2}
 HAS_OPTUNA = __import__("importlib.util").util.find_spec("hydra_plugins.hydra_optuna_sweeper") is not None
 
 
@@ -110,6 +111,8 @@ def test_sweep_points_compose_to_what_the_paper_tables_compare():
         for key in ("data.demos_per_task", "data.tasks", "eval.tasks", "eval.trials_per_task", "upstream_seed"):
             if key == "eval.trials_per_task" and c.run_name == "step_budget":
                 continue   # its perturbed evaluation (7 conditions) runs fewer trials, checked below
+            if key == "eval.tasks" and c.run_name == "bimanual":
+                continue   # another suite: every one of its tasks, checked below
             assert OmegaConf.select(c, key) == OmegaConf.select(bench, key), key
 
     assert {(c.target.align_loss, c.target.decode_weight) for c in jobs["uvt_loss"]} == {("l2", 0.5), ("l1", 1.0)}
@@ -121,6 +124,10 @@ def test_sweep_points_compose_to_what_the_paper_tables_compare():
         sorted([f"target={t}", f"seed={i}"]) for t in ("action", "uvt") for i in range(3))
     assert [p for p, in points["gamma"]] == [f"target.decode_weight={g}" for g in ("0", "0.25", "0.5", "1", "2")]
     assert [p for p, in points["latent_dim"]] == [f"mvae.model.latent_dim={d}" for d in (8, 16, 32, 64)]
+    bi = jobs["bimanual"][0]
+    assert (bi.data.suite, bi.eval.suite, bi.eval.tasks, bi.target.name) == ("bimanual", "bimanual", None, "action")
+    assert "frontview" in bi.data.cameras and list(bi.eval.cameras) == list(bi.data.cameras)
+    assert sorted(points["bimanual"]) == [["target=action"], ["target=uvt"]]
     assert sorted(map(sorted, points["heads"])) == sorted(
         sorted([f"head={h}", f"target={t}"]) for h in ("regression", "flow_matching") for t in ("action", "uvt"))
 
