@@ -2,8 +2,8 @@
 # The bimanual suite (docs/bimanual.md: TwoArmLift, TwoArmHandover, TwoArmPegInHole, the simulated
 # counterparts of the paper's real dual-arm tasks): action vs UVT on the VLA-Adapter-like policy, at
 # the benchmark's budgets, demos and trials. One LAM and one MVAE are trained on the bimanual demos
-# (mixed 14-d and 12-d actions, padded: docs/data.md). 2 targets x 1 seed = 2 jobs; add seeds with
-# seed=0,1,2 on the command line (new run dirs; the seed-0 jobs are not rerun).
+# (mixed 14-d and 12-d actions, padded: docs/data.md). 2 targets x 1 seed (0) = 2 jobs; seed=1,2 on the
+# command line adds two seeds in new run dirs (seed=0 there would name new dirs and run seed 0 again).
 #   python train.py -m +sweep=bimanual
 defaults:
   - override /benchmark: default

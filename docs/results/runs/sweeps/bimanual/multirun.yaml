@@ -116,7 +116,7 @@ hydra:
     - hydra.mode=MULTIRUN
     task:
     - +sweep=bimanual
-    - dry_run=true
+    - num_threads=1
   job:
     name: train
     chdir: false
@@ -387,9 +387,9 @@ seed: 0
 upstream_seed: 0
 run_until: policy
 force: []
-num_threads: null
+num_threads: 1
 resume: auto
-dry_run: true
+dry_run: false
 rerun: false
 objective: null
 policy:

@@ -1,0 +1,3 @@
+- target=action
+- +sweep=bimanual
+- num_threads=1
