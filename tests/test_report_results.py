@@ -6,6 +6,7 @@ EvalResults.write), so every number the page shows is checked against the counts
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -19,7 +20,7 @@ from test_report import COUNTS, _job, _score
 from uvt.eval.metrics import wilson_interval
 from uvt.report import ReportError
 from uvt.report import findings as F
-from uvt.report.results import _times_line, build_results, job_intervals, job_times, load_spec
+from uvt.report.results import _times_line, build_results, job_intervals, job_times, load_spec, machine_time
 
 ROOT = Path(__file__).resolve().parents[1]
 PREFIX = "data.tasks=[Lift,Stack],eval.every_steps=[4]"
@@ -121,6 +122,8 @@ def test_page_layout_and_run_section(repo):
     assert "Intro prose." in text and "python train.py +experiment=uvt_pi05" in text
     assert "| demos | computed | 12 |" in text and "| policy | cache hit | 3 |" in text and "**15**" in text
     assert "| Lift | 55.0 % |" in text and "[results_8.md](results/default_run/results_8.md)" in text
+    glance = text.split("## At a glance")[1].split("## Default run")[0]
+    assert re.search(r"Compute: the \d+ timed jobs on this page ran \*\*[^*]+\*\* of machine time", glance)
 
 
 def test_report_section_tables_times_and_verdicts(repo):
@@ -168,6 +171,9 @@ def test_jobs_run_side_by_side_are_named(tmp_path):
     assert t["machines"] == {"2 cores of Test CPU (torch on 1 thread), no GPU (host box)": 1,
                              "2 cores of Test CPU, no GPU (host box)": 1, "2 cores of Test CPU, no GPU (host other)": 1}
     assert "1 job(s) ran while another job ran on the same machine" in _times_line(t)
+    # machine time: a and b overlap (00:00-01:30 on box), c follows (to 02:00), d runs on another host
+    spent = machine_time(others + others[:1])            # a job listed twice (two sections) counts once
+    assert spent == {"jobs": 4, "hosts": 2, "summed": (60 + 60 + 30 + 10) * 60.0, "machine": (120 + 10) * 60.0}
     assert job_times(SimpleNamespace(runs=[a, b]), others)["side_by_side"] == 2
     assert job_times(SimpleNamespace(runs=[a, b]))["side_by_side"] == 0   # nothing to compare against
 

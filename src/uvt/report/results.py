@@ -122,6 +122,51 @@ def job_intervals(dirs: list[Path]) -> list[tuple[str, str, str, str]]:
     return out
 
 
+def machine_time(intervals: Sequence[tuple[str, str, str, str]]) -> dict:
+    """The compute a set of jobs (:func:`job_intervals`) took: their summed start-to-finish spans, and
+    the machine time, the union of the spans per host summed over hosts (jobs side by side on one
+    machine count once), which is what a time budget on one machine is about."""
+    spans: dict[str, list[tuple[_dt.datetime, _dt.datetime]]] = {}
+    for _d, host, a, b in dict.fromkeys(intervals):
+        spans.setdefault(host, []).append((_dt.datetime.fromisoformat(a), _dt.datetime.fromisoformat(b)))
+    summed = union = 0.0
+    for host_spans in spans.values():
+        end = None
+        for a, b in sorted(host_spans):
+            summed += (b - a).total_seconds()
+            if end is None or a > end:
+                union += (b - a).total_seconds()
+                end = b
+            elif b > end:
+                union += (b - end).total_seconds()
+                end = b
+    return {"jobs": sum(map(len, spans.values())), "summed": summed, "machine": union, "hosts": len(spans)}
+
+
+def _machine_time_line(t: dict, restored: int) -> str:
+    if not t["jobs"]:
+        return "No timed sweep job yet."
+    line = (f"Compute: the {t['jobs']} timed jobs on this page ran **{_hms(t['machine'])}** of machine time "
+            f"(the union of their start-to-finish spans per host, over {t['hosts']} host name(s); jobs run side by "
+            f"side count once), {_hms(t['summed'])} summed over the jobs.")
+    if restored:
+        line += f" {restored} finished job(s) are restored records without times: not counted."
+    return line
+
+
+def _restored_jobs(dirs: list[Path]) -> int:
+    """Finished jobs below ``dirs`` that carry no start and finish (records restored from a report)."""
+    n = 0
+    for d in dirs:
+        for f in sorted(Path(d).rglob("status.json")) if Path(d).is_dir() else []:
+            try:
+                st = json.loads(f.read_text())
+            except (OSError, ValueError):
+                continue
+            n += bool(st.get("state") == "done" and (st.get("restored_from") or not st.get("finished")))
+    return n
+
+
 def job_times(rep: Report, others: list[tuple[str, str, str, str]] = ()) -> dict:
     """Wall time of the jobs from their status.json: the sum over finished jobs of the seconds of all
     their attempts (``total_seconds``; older jobs: the last attempt's ``seconds``), the first start and
@@ -498,6 +543,8 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
                                 ["---", "---:", "---:", "---:"]))
     else:
         L += ["No comparison has both sides evaluated yet.", ""]
+    section_dirs = list(dict.fromkeys(d for ds in dirs.values() for d in ds))
+    L += [_machine_time_line(machine_time(others), _restored_jobs(section_dirs)), ""]
     L += body
     page.parent.mkdir(parents=True, exist_ok=True)
     from uvt.fileio import write_text_atomic

@@ -1,0 +1,3 @@
+- target=uvt
+- +sweep=bimanual
+- num_threads=1
