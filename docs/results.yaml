@@ -130,7 +130,8 @@ sections:
       this sitting; the sweep's yaml says how to add seeds), so each interval is the Wilson interval of
       one seed's trials and says nothing about seed-to-seed spread. The paper scores Lift Pot with full
       success only; the other two tasks count half successes as 0.5 (each run's evaluation table, under
-      docs/results/runs/, counts full and half apart).
+      docs/results/runs/, counts full and half apart). The benchmark scale was calibrated on the
+      single-arm suite, not on this one: the table shows where the two-arm tasks sit at that scale.
 
   - id: uvt_loss
     kind: report
