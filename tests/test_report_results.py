@@ -20,7 +20,8 @@ from test_report import COUNTS, _job, _score
 from uvt.eval.metrics import wilson_interval
 from uvt.report import ReportError
 from uvt.report import findings as F
-from uvt.report.results import _times_line, build_results, job_intervals, job_times, load_spec, machine_time
+from uvt.report.results import (_times_line, _untimed_done, build_results, job_intervals, job_statuses,
+                                job_times, load_spec, machine_time)
 
 ROOT = Path(__file__).resolve().parents[1]
 PREFIX = "data.tasks=[Lift,Stack],eval.every_steps=[4]"
@@ -165,7 +166,7 @@ def test_jobs_run_side_by_side_are_named(tmp_path):
     b = job("b", "box", "00:30:00", "01:30:00", threads=1)      # overlaps a
     c = job("c", "box", "01:30:00", "02:00:00")                 # starts as b ends
     d = job("d", "other", "00:10:00", "00:20:00")               # same time as a, another machine
-    others = job_intervals([tmp_path])
+    others = job_intervals(job_statuses([tmp_path]))
     t = job_times(SimpleNamespace(runs=[a, c, d]), others)
     assert t["side_by_side"] == 1 and t["jobs"] == 3
     assert t["machines"] == {"2 cores of Test CPU (torch on 1 thread), no GPU (host box)": 1,
@@ -174,6 +175,11 @@ def test_jobs_run_side_by_side_are_named(tmp_path):
     # machine time: a and b overlap (00:00-01:30 on box), c follows (to 02:00), d runs on another host
     spent = machine_time(others + others[:1])            # a job listed twice (two sections) counts once
     assert spent == {"jobs": 4, "hosts": 2, "summed": (60 + 60 + 30 + 10) * 60.0, "machine": (120 + 10) * 60.0}
+    (tmp_path / "restored").mkdir()                      # a restored record: done, times not its own
+    (tmp_path / "restored" / "status.json").write_text(json.dumps(
+        {"state": "done", "started": "2026-01-01T00:00:00", "finished": "2026-01-01T05:00:00", "restored_from": "x"}))
+    statuses = job_statuses([tmp_path])
+    assert job_intervals(statuses) == others and _untimed_done(statuses) == 1
     assert job_times(SimpleNamespace(runs=[a, b]), others)["side_by_side"] == 2
     assert job_times(SimpleNamespace(runs=[a, b]))["side_by_side"] == 0   # nothing to compare against
 

@@ -131,8 +131,9 @@ def _cell(row: Mapping) -> str:
     lo, hi = verdict_interval(row)
     # the verdict reads the hull: say so where it is wider than the interval shown, or a reader sees
     # two separate t-intervals next to "intervals overlap"
+    n = int(row.get("n_trials") or 0)
     judged = "" if (lo, hi) == (row["ci_low"], row["ci_high"]) else \
-        f"; judged on [{_pct(lo)}, {_pct(hi)}], widened by the Wilson interval of its {int(row.get('n_trials') or 0)} pooled trials"
+        f"; judged on [{_pct(lo)}, {_pct(hi)}], widened by the Wilson interval of its {n} pooled trials"
     return f"{_pct(row['mean'])} [{_pct(row['ci_low'])}, {_pct(row['ci_high'])}] ({seeds}{kind}{judged})"
 
 

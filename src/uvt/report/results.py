@@ -107,19 +107,28 @@ def _git_commit(root: Path) -> str | None:
     return out.stdout.strip() or None
 
 
-def job_intervals(dirs: list[Path]) -> list[tuple[str, str, str, str]]:
-    """(run dir, host, started, finished) of every timed job below ``dirs``, from their status.json:
-    what :func:`job_times` checks a section's jobs against to tell which ran side by side."""
+def job_statuses(dirs: list[Path]) -> list[tuple[Path, dict]]:
+    """(run dir, status.json) of every job below ``dirs``, read once for the page (unreadable ones skipped)."""
     out = []
     for d in dirs:
         for f in sorted(Path(d).rglob("status.json")) if Path(d).is_dir() else []:
             try:
-                st = json.loads(f.read_text())
+                out.append((f.parent, json.loads(f.read_text())))
             except (OSError, ValueError):
                 continue
-            if st.get("started") and st.get("finished") and not st.get("restored_from"):
-                out.append((str(f.parent.resolve()), str(st.get("host", "?")), st["started"], st["finished"]))
     return out
+
+
+def _timed(st: Mapping) -> bool:
+    """A job whose start and finish are its own (not a record restored from a report)."""
+    return bool(st.get("started") and st.get("finished") and not st.get("restored_from"))
+
+
+def job_intervals(statuses: list[tuple[Path, dict]]) -> list[tuple[str, str, str, str]]:
+    """(run dir, host, started, finished) of every timed job of ``statuses`` (:func:`job_statuses`): what
+    :func:`job_times` checks a section's jobs against to tell which ran side by side."""
+    return [(str(d.resolve()), str(st.get("host", "?")), st["started"], st["finished"])
+            for d, st in statuses if _timed(st)]
 
 
 def machine_time(intervals: Sequence[tuple[str, str, str, str]]) -> dict:
@@ -145,7 +154,7 @@ def machine_time(intervals: Sequence[tuple[str, str, str, str]]) -> dict:
 
 def _machine_time_line(t: dict, restored: int) -> str:
     if not t["jobs"]:
-        return "No timed sweep job yet."
+        return "No timed job yet."
     line = (f"Compute: the {t['jobs']} timed jobs on this page ran **{_hms(t['machine'])}** of machine time "
             f"(the union of their start-to-finish spans per host, over {t['hosts']} host name(s); jobs run side by "
             f"side count once), {_hms(t['summed'])} summed over the jobs.")
@@ -154,17 +163,9 @@ def _machine_time_line(t: dict, restored: int) -> str:
     return line
 
 
-def _restored_jobs(dirs: list[Path]) -> int:
-    """Finished jobs below ``dirs`` that carry no start and finish (records restored from a report)."""
-    n = 0
-    for d in dirs:
-        for f in sorted(Path(d).rglob("status.json")) if Path(d).is_dir() else []:
-            try:
-                st = json.loads(f.read_text())
-            except (OSError, ValueError):
-                continue
-            n += bool(st.get("state") == "done" and (st.get("restored_from") or not st.get("finished")))
-    return n
+def _untimed_done(statuses: list[tuple[Path, dict]]) -> int:
+    """Finished jobs that carry no times of their own (records restored from a report)."""
+    return sum(st.get("state") == "done" and not _timed(st) for _d, st in statuses)
 
 
 def job_times(rep: Report, others: list[tuple[str, str, str, str]] = ()) -> dict:
@@ -525,7 +526,8 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
     # side by side with any job on the page
     reports = [sec for sec in spec["sections"] if sec["kind"] == "report"]
     dirs = {id(sec): _section_dirs(sec, root, spec.get("records")) for sec in reports}
-    others = job_intervals(list(dict.fromkeys(d for ds in dirs.values() for d in ds)))
+    statuses = job_statuses(list(dict.fromkeys(d for ds in dirs.values() for d in ds)))
+    others = job_intervals(statuses)
     for sec in spec["sections"]:
         if sec["kind"] == "report":
             body += _report_section(sec, dirs[id(sec)], root, page, docs_out, progress, tally, others)
@@ -543,8 +545,7 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
                                 ["---", "---:", "---:", "---:"]))
     else:
         L += ["No comparison has both sides evaluated yet.", ""]
-    section_dirs = list(dict.fromkeys(d for ds in dirs.values() for d in ds))
-    L += [_machine_time_line(machine_time(others), _restored_jobs(section_dirs)), ""]
+    L += [_machine_time_line(machine_time(others), _untimed_done(statuses)), ""]
     L += body
     page.parent.mkdir(parents=True, exist_ok=True)
     from uvt.fileio import write_text_atomic
