@@ -1,0 +1,1 @@
+"""LIBERO scenes for uvt (placeholder, filled below)."""

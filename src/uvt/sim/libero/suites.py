@@ -1,0 +1,132 @@
+"""LIBERO's task suites as data: task names, instructions, BDDL files, protocol step limits, init states.
+
+A task's ``name`` is LIBERO's benchmark task name, which is also the stem of its released
+``<name>_demo.hdf5`` file; names are unique across the five suites, so a name alone identifies a
+task. Tasks are listed in LIBERO's benchmark order (task order 0), so ``index`` is the ``i`` of
+``benchmark.get_benchmark_dict()[suite]().get_task(i)``.
+
+Two instructions per task: ``instruction`` is the BDDL ``:language`` (what LIBERO's env reports as
+``language_instruction`` and its demo files store); ``benchmark_language`` is the benchmark's
+``Task.language`` (derived from the file name; what most published LIBERO evaluations give the
+policy). They differ in libero_spatial ("pick the akita black bowl ..." vs "pick up the black bowl
+...") and in five libero_goal tasks.
+
+The standard evaluation protocol runs ``NUM_WAIT_STEPS`` no-op steps (``WAIT_ACTION``) after setting
+an init state, then at most ``max_steps`` policy steps; the init states are the benchmark's 50 per
+task (``init_states``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from uvt.sim.libero.assets import ensure_libero
+
+SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
+# Max policy steps per episode in the standard protocol (OpenVLA / openpi LIBERO evaluation).
+MAX_STEPS = {"libero_spatial": 220, "libero_object": 280, "libero_goal": 300, "libero_10": 520, "libero_90": 400}
+NUM_WAIT_STEPS = 10   # no-op steps after an init state is set, while objects settle
+WAIT_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)   # zero delta, gripper open
+
+
+@dataclass(frozen=True)
+class LiberoTask:
+    suite: str
+    index: int                # position in the benchmark's task order 0
+    name: str                 # LIBERO's task name (stem of <name>_demo.hdf5)
+    instruction: str          # the BDDL :language
+    benchmark_language: str   # the benchmark's Task.language
+    bddl_file: str            # absolute path
+    init_states_file: str     # absolute path
+    problem_name: str         # key of LIBERO's TASK_MAPPING (the robosuite env class)
+
+    @property
+    def max_steps(self) -> int:
+        return MAX_STEPS[self.suite]
+
+
+def _check_suite(suite: str) -> None:
+    if suite not in SUITES:
+        raise KeyError(f"unknown LIBERO suite {suite!r}; valid: {list(SUITES)}")
+
+
+@lru_cache(maxsize=None)
+def _suite_tasks(suite: str) -> tuple[LiberoTask, ...]:
+    ensure_libero()
+    from libero.libero import benchmark, get_libero_path
+    from libero.libero.envs.bddl_utils import get_problem_info
+
+    with contextlib.redirect_stdout(io.StringIO()):   # it prints "[info] using task orders ..."
+        bench = benchmark.get_benchmark_dict()[suite]()
+    out = []
+    for i in range(bench.get_num_tasks()):
+        t = bench.get_task(i)
+        bddl = bench.get_task_bddl_file_path(i)
+        info = get_problem_info(bddl)
+        init = os.path.join(get_libero_path("init_states"), t.problem_folder, t.init_states_file)
+        out.append(LiberoTask(suite=suite, index=i, name=t.name, instruction=info["language_instruction"],
+                              benchmark_language=t.language, bddl_file=os.path.abspath(bddl),
+                              init_states_file=os.path.abspath(init), problem_name=info["problem_name"]))
+    return tuple(out)
+
+
+def suite_tasks(suite: str) -> list[LiberoTask]:
+    """The tasks of ``suite`` in benchmark order."""
+    _check_suite(suite)
+    return list(_suite_tasks(suite))
+
+
+def task_names(suite: str) -> list[str]:
+    return [t.name for t in suite_tasks(suite)]
+
+
+@lru_cache(maxsize=None)
+def _by_name() -> dict[str, LiberoTask]:
+    return {t.name: t for s in SUITES for t in _suite_tasks(s)}
+
+
+def get_task(task: str | int | LiberoTask, suite: str | None = None) -> LiberoTask:
+    """A task by name (any suite, or checked against ``suite``), or by index within ``suite``."""
+    if isinstance(task, LiberoTask):
+        return task
+    if suite is not None:
+        _check_suite(suite)
+    if isinstance(task, (int, np.integer)) and not isinstance(task, bool):
+        if suite is None:
+            raise KeyError(f"task index {task} needs a suite; valid suites: {list(SUITES)}")
+        tasks = _suite_tasks(suite)
+        if not 0 <= task < len(tasks):
+            raise KeyError(f"{suite} has tasks 0..{len(tasks) - 1}, not {task}")
+        return tasks[int(task)]
+    by_name = _by_name()
+    if task not in by_name or (suite is not None and by_name[task].suite != suite):
+        valid = task_names(suite) if suite is not None else sorted(by_name)
+        raise KeyError(f"unknown LIBERO task {task!r}" + (f" in {suite}" if suite else "") + f"; valid: {valid}")
+    return by_name[task]
+
+
+@lru_cache(maxsize=32)
+def _load_init_states(path: str) -> np.ndarray:
+    import torch
+
+    states = torch.load(path, weights_only=False)   # a pickled numpy array (LIBERO's format)
+    return np.asarray(states, dtype=np.float64)
+
+
+def init_states(suite: str, task: str | int) -> np.ndarray:
+    """The benchmark's init states of a task, (50, S) float64 flattened MuJoCo states (a copy)."""
+    return _load_init_states(get_task(task, suite).init_states_file).copy()
+
+
+def init_state(suite: str, task: str | int, index: int) -> np.ndarray:
+    """Init state ``index`` of a task; IndexError names the valid range."""
+    states = _load_init_states(get_task(task, suite).init_states_file)
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < len(states):
+        raise IndexError(f"{suite} task {task!r} has init states 0..{len(states) - 1}, not {index!r}")
+    return states[int(index)].copy()
