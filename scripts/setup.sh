@@ -17,11 +17,12 @@ fi
 PIP="python -m pip"
 # A bare `torch` requirement pulls a multi-GB CUDA build. Take the CPU build unless
 # UVT_TORCH says otherwise (e.g. UVT_TORCH=cuda to keep or install a CUDA torch).
+# pip's configured index is used (a CPU-only index, if you need one, goes in your pip config).
 if [ "${UVT_TORCH:-cpu}" = cpu ] && ! python -c "import torch" 2>/dev/null; then
-  $PIP install -q "torch==2.13.0" \
-    || $PIP install -q "torch==2.13.0" --index-url https://download.pytorch.org/whl/cpu
+  $PIP install -q "torch==2.13.0"
 fi
-$PIP install -q -e ".[dev]"
+# dev: tests and ruff; libero: LIBERO's scenes and assets (docs/libero.md). UVT_EXTRAS overrides.
+$PIP install -q -e ".[${UVT_EXTRAS:-dev,libero}]"
 # robosuite depends on opencv-python (GUI build); it shares the cv2 module with
 # opencv-python-headless and breaks it. Keep only the headless build.
 if $PIP show -q opencv-python >/dev/null 2>&1; then
@@ -29,3 +30,6 @@ if $PIP show -q opencv-python >/dev/null 2>&1; then
   $PIP install -q --force-reinstall --no-deps "opencv-python-headless>=4.8,<5"
 fi
 python -c "import cv2, torch, robosuite, uvt; print('uvt setup ok: torch', torch.__version__, '| cv2', cv2.__version__)"
+if python -c "import libero" 2>/dev/null; then
+  python -m uvt.sim.libero.assets --check
+fi

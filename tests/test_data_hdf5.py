@@ -398,7 +398,7 @@ def test_demo_stage_validates_the_cameras_it_recorded(tmp_path, monkeypatch):
     from omegaconf import OmegaConf
 
     import uvt.sim.collect
-    from uvt.stages import build_demos
+    from uvt.pipeline.stages import build_demos
 
     def collect(suite, out, **kw):         # records frontview and the wrist camera
         d = demo_arrays(4, np.random.default_rng(0))

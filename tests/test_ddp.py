@@ -17,7 +17,8 @@ from hydra import compose, initialize_config_dir
 from lightning.pytorch.strategies import DDPStrategy, FSDPStrategy
 from omegaconf import OmegaConf
 
-from uvt import stages as S
+from uvt.core.config import to_plain
+from uvt.pipeline import trainer as S
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = {
@@ -75,7 +76,7 @@ def test_policy_trains_under_two_process_ddp_through_train_py(tmp_path):
     assert re.search(r"stage lam +\w+ computed", (run_dir / "train.log").read_text())
     # rank 0 alone reports: one stage table, one metrics.json write
     assert out.count("uvt stages") == 1 and out.count(f"outputs: {run_dir}") == 1
-    assert len(re.findall(r"\[uvt\.pipeline\]\[INFO\] - metrics: ", out)) == 1
+    assert len(re.findall(r"\[uvt\.pipeline\.graph\]\[INFO\] - metrics: ", out)) == 1
     assert not list(run_dir.glob(".metrics.json.*"))
     from uvt.policy import load_policy
 
@@ -232,7 +233,7 @@ def test_fsdp_wrap_classes_are_the_layers_the_backbones_are_made_of(backbone, fa
     from uvt.policy.module import BACKBONE_EXTRA, _build
 
     cfg = _compose(f"backbone={backbone}")
-    model = _build(S.plain(cfg.backbone), BACKBONE_EXTRA, proprio_dim=9, num_views=2, vocab_size=64,
+    model = _build(to_plain(cfg.backbone), BACKBONE_EXTRA, proprio_dim=9, num_views=2, vocab_size=64,
                    load_weights=False)
     types = {type(m) for m in model.modules()}
     for path in LAYERS[family]:

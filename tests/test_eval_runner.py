@@ -24,7 +24,8 @@ from uvt.eval.runner import (
 from uvt.sim.env import make_env
 from uvt.sim.runner import episode_seed, expert_rng, rollout
 from uvt.sim.tasks import get_task
-from uvt.sim.vector_env import EnvSpec, VectorEnv, fit_actions
+from uvt.sim.episode import fit_actions
+from uvt.sim.vector_env import EnvSpec, VectorEnv
 
 IMG = 32          # small renders keep the sim tests fast
 SEED = 1000

@@ -11,8 +11,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from uvt.pipeline import plan
-from uvt.stages import lam_config, mvae_config
+from uvt.pipeline.graph import plan
+from uvt.pipeline.stages import lam_config, mvae_config
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
@@ -57,7 +57,7 @@ def test_fast_dev_run_never_shares_a_cache_key_with_a_real_run():
 
 
 def test_benchmark_policy_seeds_share_one_lam_and_mvae():
-    from uvt.sweep import register_sweeps
+    from uvt.sweep.groups import register_sweeps
 
     register_sweeps(ROOT / "sweeps")
     bench = [_compose(["+sweep=target_ablation", "variant=uvt", f"seed={s}"]) for s in (0, 1)]

@@ -1,4 +1,4 @@
-"""uvt.loggers: the logger config group, the resumable CSV log, wandb (offline, one run per job,
+"""uvt.pipeline.loggers: the logger config group, the resumable CSV log, wandb (offline, one run per job,
 continued on resume, with config, git state and stage keys), and the progress display. In-process,
 on Lightning's BoringModel; tests/test_resume.py runs the same through train.py with a real kill."""
 
@@ -17,7 +17,8 @@ from lightning.pytorch.callbacks import TQDMProgressBar
 from lightning.pytorch.demos.boring_classes import BoringModel
 from omegaconf import OmegaConf
 
-from uvt import loggers as LG
+from uvt.core import progress as PG
+from uvt.pipeline import loggers as LG
 
 pytestmark = pytest.mark.filterwarnings(r"ignore:.*isinstance\(treespec, LeafSpec\)")  # Lightning 2.6 on torch 2.13
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,7 +102,7 @@ def _fit(run_dir: Path, cfg, *, resuming: bool, max_steps=20, meta=META, callbac
     lcfg = LG.logger_config(cfg)
     setup = LG.policy_loggers(cfg, run_dir, lcfg, resuming=resuming, meta=meta)
     trainer = L.Trainer(max_steps=max_steps, logger=setup.loggers, callbacks=[*setup.callbacks, *callbacks,
-                        LG.LogLineProgress(every)], log_every_n_steps=every, limit_val_batches=0,
+                        PG.LogLineProgress(every)], log_every_n_steps=every, limit_val_batches=0,
                         enable_model_summary=False, enable_checkpointing=False, accelerator="cpu",
                         default_root_dir=str(run_dir))
     ok = False
@@ -282,21 +283,21 @@ def test_wandb_sweep_point_is_named_and_grouped(tmp_path, wandb_env):
 
 def test_progress_display_choice():
     lcfg = LG.logger_config(_cfg())
-    assert type(LG.progress_bar(lcfg, 100, terminal=True)) is LG.StepRichProgressBar
-    bar = LG.progress_bar(lcfg, 100, terminal=False)
-    assert isinstance(bar, LG.LogLineProgress) and bar.every_n_steps == 5
-    assert LG.progress_bar({**lcfg, "progress_every_n_steps": 7}, 100, terminal=False).every_n_steps == 7
-    assert isinstance(LG.progress_bar({**lcfg, "progress": "tqdm"}, 100), TQDMProgressBar)
-    assert type(LG.progress_bar({**lcfg, "progress": "rich"}, 100, terminal=False)) is LG.StepRichProgressBar
-    assert not LG.stdout_is_terminal()            # pytest captures stdout: auto gives log lines here
+    assert type(PG.progress_bar(lcfg, 100, terminal=True)) is PG.StepRichProgressBar
+    bar = PG.progress_bar(lcfg, 100, terminal=False)
+    assert isinstance(bar, PG.LogLineProgress) and bar.every_n_steps == 5
+    assert PG.progress_bar({**lcfg, "progress_every_n_steps": 7}, 100, terminal=False).every_n_steps == 7
+    assert isinstance(PG.progress_bar({**lcfg, "progress": "tqdm"}, 100), TQDMProgressBar)
+    assert type(PG.progress_bar({**lcfg, "progress": "rich"}, 100, terminal=False)) is PG.StepRichProgressBar
+    assert not PG.stdout_is_terminal()            # pytest captures stdout: auto gives log lines here
     with pytest.raises(ValueError, match="logger.progress='x'"):
-        LG.progress_bar({**lcfg, "progress": "x"}, 100)
+        PG.progress_bar({**lcfg, "progress": "x"}, 100)
 
 
 def test_log_line_progress_reports_steps_validation_and_the_end(tmp_path, caplog):
-    with caplog.at_level(logging.INFO, logger="uvt.loggers"):
+    with caplog.at_level(logging.INFO, logger="uvt.core.progress"):
         _fit(tmp_path / "run", _cfg(), resuming=False, max_steps=10, every=5)
-    lines = [r.getMessage() for r in caplog.records if r.name == "uvt.loggers"]
+    lines = [r.getMessage() for r in caplog.records if r.name == "uvt.core.progress"]
     assert lines[0] == "training: step 0 of 10"
     steps = [ln for ln in lines if ln.startswith("train step")]
     assert [ln.split(" | ")[0] for ln in steps] == ["train step 5/10", "train step 10/10"]
@@ -305,7 +306,7 @@ def test_log_line_progress_reports_steps_validation_and_the_end(tmp_path, caplog
 
 
 def test_rich_bar_shows_steps_not_negative_epochs():
-    bar = LG.StepRichProgressBar()
+    bar = PG.StepRichProgressBar()
     trainer = L.Trainer(max_steps=50, logger=False, callbacks=[bar], enable_checkpointing=False,
                         enable_model_summary=False, accelerator="cpu")
     bar._trainer = trainer                                        # what Callback.setup does

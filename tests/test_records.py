@@ -12,7 +12,8 @@ import sys
 from omegaconf import OmegaConf
 from test_report import BASE, COUNTS, _compose, _job
 
-from uvt import sweep as SW
+from uvt.core import config as CC
+from uvt.sweep import status as ST
 from uvt.report import build_report
 from uvt.report.records import from_report, keep, kept_files, restore
 from uvt.report.results import build_results
@@ -98,13 +99,13 @@ def test_restore_lets_a_relaunched_sweep_skip_the_finished_jobs(tmp_path):
     live = _sweep(tmp_path / "outputs" / "sweeps" / "abl")
     job = live / f"{PREFIX},seed=0,target=uvt"
     cfg = {"seed": 0, "target": {"name": "uvt"}}
-    h = SW.config_hash(cfg)
+    h = CC.config_hash(cfg)
     st = json.loads((job / "status.json").read_text())
     (job / "status.json").write_text(json.dumps({**st, "config_hash": h}))
     rec = tmp_path / "records"
     keep(live, rec)
     killed = rec / f"{PREFIX},seed=1,target=action"          # a job that was running when its machine went
-    SW.write_status(killed, {**json.loads((killed / "status.json").read_text()), "state": "running"})
+    ST.write_status(killed, {**json.loads((killed / "status.json").read_text()), "state": "running"})
     fresh = tmp_path / "new_machine" / "outputs"
     (fresh / f"{PREFIX},seed=1,target=uvt").mkdir(parents=True)
     (fresh / f"{PREFIX},seed=1,target=uvt" / "status.json").write_text('{"state": "running"}')
@@ -112,8 +113,8 @@ def test_restore_lets_a_relaunched_sweep_skip_the_finished_jobs(tmp_path):
     assert got[job.name] == "restored" and got[f"{PREFIX},seed=1,target=uvt"] == "exists"
     assert got[killed.name] == "not restored" and not (fresh / killed.name).exists()   # it runs again
     assert json.loads((fresh / f"{PREFIX},seed=1,target=uvt" / "status.json").read_text()) == {"state": "running"}
-    state = SW.job_state(fresh / job.name, h, cfg)
-    assert state.state == SW.DONE and SW.decide(state).run is False
+    state = ST.job_state(fresh / job.name, h, cfg)
+    assert state.state == ST.DONE and ST.decide(state).run is False
 
 
 def test_from_report_makes_records_with_the_reports_numbers(tmp_path):
@@ -138,7 +139,7 @@ def test_from_report_makes_records_with_the_reports_numbers(tmp_path):
     cfg = OmegaConf.load(configs / f"{PREFIX},seed=0,target=uvt" / ".hydra" / "config.yaml")
     for k in ("paths", "hydra"):      # Hydra-only interpolations, left out of the hash
         cfg.pop(k, None)
-    assert st["config_hash"] == SW.config_hash(cfg)
+    assert st["config_hash"] == CC.config_hash(cfg)
     # a restored record is done without metrics.json: not listed as broken (and the grid is complete)
     assert b.issues == []
 

@@ -16,12 +16,18 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from uvt import sweep as SW
+from uvt.core import config as CC
+from uvt.sweep import checks as CK
+from uvt.sweep import groups as GR
+from uvt.sweep import job as JB
+from uvt.core import runfiles as RF
+from uvt.sweep import summary as SM
+from uvt.sweep import status as ST
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 SWEEPS = ROOT / "sweeps"
-SW.register_sweeps(SWEEPS)
+GR.register_sweeps(SWEEPS)
 
 # sweep -> number of jobs (the counts; docs/sweeps.md lists the same)
 GRID_SWEEPS = {"target_ablation": 12, "step_budget": 6, "gamma": 5, "latent_dim": 4, "uvt_loss": 2, "heads": 4,
@@ -78,7 +84,7 @@ def test_dry_run_lists_every_job_of_each_sweep(tmp_path, sweep, jobs):
         assert {state for _, state, _ in lines} == {"todo"}
         assert len({name for _, _, name in lines}) == jobs            # one directory per point
     assert (tmp_path / "out" / "sweeps" / sweep).is_dir()          # run_name = the sweep's name
-    assert not list((tmp_path / "out").rglob(SW.STATUS_FILE))        # a dry run writes no status
+    assert not list((tmp_path / "out").rglob(RF.STATUS_FILE))        # a dry run writes no status
 
 
 def test_sweep_points_compose_to_what_the_paper_tables_compare():
@@ -91,8 +97,8 @@ def test_sweep_points_compose_to_what_the_paper_tables_compare():
     jobs = {s: [_compose([f"+sweep={s}", *p]) for p in ps] for s, ps in chosen.items()}
     for s, ps in chosen.items():
         for c, p in zip(jobs[s], ps):
-            SW.check_choices(c, p)
-            SW.check_benchmark(c)
+            CK.check_choices(c, p)
+            CK.check_benchmark(c)
     assert sorted(p for p in points["target_ablation"] if "variant=uvt" in p) == [
         ["variant=uvt", f"seed={i}"] for i in range(3)]
 
@@ -138,23 +144,23 @@ def test_experiment_before_the_sweep_keeps_its_scale_after_it_is_refused():
     ok = _compose(args)
     assert (ok.target.name, ok.lam.name, ok.head.name) == ("two_head", "villax_like", "regression")
     assert (ok.data.demos_per_task, ok.policy.max_steps, ok.run_name) == (4, 8, "target_ablation")
-    SW.check_choices(ok, args)
+    CK.check_choices(ok, args)
     # written after the sweep, the experiment replaces the sweep's family and the variant's target
     args = ["+sweep=target_ablation", "+experiment=smoke", "variant=two_head_villax"]
     with pytest.raises(ValueError, match=r"sweep 'target_ablation' stands for backbone=tiny_qwen.*\+experiment"):
-        SW.check_choices(_compose(args), args)
+        CK.check_choices(_compose(args), args)
     args = [*args, "backbone=tiny_qwen", "head=regression"]
     with pytest.raises(ValueError, match=r"variant 'two_head_villax' stands for target=two_head.*\+experiment"):
-        SW.check_choices(_compose(args), args)
+        CK.check_choices(_compose(args), args)
     # a choice made on the command line is deliberate
     args = ["+sweep=gamma", "head=flow_matching"]
-    SW.check_choices(_compose(args), args)
+    CK.check_choices(_compose(args), args)
 
 
 def test_benchmark_budgets_are_checked():
     cfg = _compose(["benchmark=default", "benchmark.early_steps=4000", "benchmark.late_steps=4000"])
     with pytest.raises(ValueError, match=r"benchmark.early_steps=4000 must be in \(0, benchmark.late_steps=4000\)"):
-        SW.check_benchmark(cfg)
+        CK.check_benchmark(cfg)
 
 
 def test_unknown_sweep_lists_the_valid_ones(tmp_path):
@@ -174,7 +180,7 @@ def test_launchers_compose_without_slurm():
     assert (ln.gpus_per_node, ln.tasks_per_node, ln.nodes) == (1, 1, 1)          # one single-GPU job per point
     assert ln.timeout_min > 60 and ln.array_parallelism >= 1 and ln.max_num_timeout >= 1
     assert OmegaConf.to_container(ln)["submitit_folder"] == "${hydra.sweep.dir}/.submitit/%j"   # inside the sweep
-    assert slurm.hydra.callbacks.uvt_sweep._target_ == "uvt.sweep.SweepCallback"
+    assert slurm.hydra.callbacks.uvt_sweep._target_ == "uvt.sweep.summary.SweepCallback"
 
 
 @pytest.mark.skipif(not HAS_OPTUNA, reason="hydra_plugins.hydra_optuna_sweeper is not installed "
@@ -197,40 +203,40 @@ def test_optuna_sweep_without_the_plugin_names_the_extra(tmp_path):
 
 def test_skip_logic(tmp_path):
     cfg = {"a": 1, "policy": {"max_steps": 8}, "num_threads": 1, "paths": {"run_dir": "/x"}}
-    h = SW.config_hash(cfg)
-    assert SW.config_hash({**cfg, "num_threads": 4, "rerun": True, "paths": {"run_dir": "/y"}}) == h
-    assert SW.config_hash({**cfg, "policy": {"max_steps": 9}}) != h
+    h = CC.config_hash(cfg)
+    assert CC.config_hash({**cfg, "num_threads": 4, "rerun": True, "paths": {"run_dir": "/y"}}) == h
+    assert CC.config_hash({**cfg, "policy": {"max_steps": 9}}) != h
 
     run = tmp_path / "run"
-    assert SW.job_state(run, h).state == SW.TODO
-    assert SW.decide(SW.job_state(run, h)) == SW.Decision(True, False, "never started")
+    assert ST.job_state(run, h).state == ST.TODO
+    assert ST.decide(ST.job_state(run, h)) == ST.Decision(True, False, "never started")
 
-    SW.write_status(run, {"state": "running", "config_hash": h, "started": "t0"})
-    st = SW.job_state(run, h)
-    assert st.state == SW.PARTIAL and SW.decide(st).run and not SW.decide(st).fresh        # killed: resume
+    ST.write_status(run, {"state": "running", "config_hash": h, "started": "t0"})
+    st = ST.job_state(run, h)
+    assert st.state == ST.PARTIAL and ST.decide(st).run and not ST.decide(st).fresh        # killed: resume
 
-    SW.write_status(run, {"state": "failed", "config_hash": h, "error": "ValueError: x"})
-    st = SW.job_state(run, h)
-    assert st.state == SW.FAILED and "ValueError: x" in st.reason and not SW.decide(st).fresh
+    ST.write_status(run, {"state": "failed", "config_hash": h, "error": "ValueError: x"})
+    st = ST.job_state(run, h)
+    assert st.state == ST.FAILED and "ValueError: x" in st.reason and not ST.decide(st).fresh
 
-    SW.write_status(run, {"state": "done", "config_hash": h, "config": SW.job_config(cfg)})
-    st = SW.job_state(run, h)
-    assert st.state == SW.DONE and not SW.decide(st).run                                    # skipped
-    assert SW.decide(st, rerun=True) == SW.Decision(True, True, SW.decide(st, rerun=True).reason)  # from scratch
+    ST.write_status(run, {"state": "done", "config_hash": h, "config": CC.job_config(cfg)})
+    st = ST.job_state(run, h)
+    assert st.state == ST.DONE and not ST.decide(st).run                                    # skipped
+    assert ST.decide(st, rerun=True) == ST.Decision(True, True, ST.decide(st, rerun=True).reason)  # from scratch
 
     other = {**cfg, "policy": {"max_steps": 9}}
-    st = SW.job_state(run, SW.config_hash(other), SW.job_config(other))
-    assert st.state == SW.CHANGED and "policy.max_steps: 8 -> 9" in st.reason
-    assert not SW.decide(st).run and "rerun=true" in SW.decide(st).reason   # finished results are kept ...
-    assert SW.decide(st, rerun=True).run and SW.decide(st, rerun=True).fresh  # ... unless asked
-    SW.write_status(run, {"state": "failed", "config_hash": h})
-    st = SW.job_state(run, SW.config_hash(other), SW.job_config(other))
-    assert st.state == SW.TODO and st.changed and SW.decide(st).run           # an unfinished one just runs
+    st = ST.job_state(run, CC.config_hash(other), CC.job_config(other))
+    assert st.state == ST.CHANGED and "policy.max_steps: 8 -> 9" in st.reason
+    assert not ST.decide(st).run and "rerun=true" in ST.decide(st).reason   # finished results are kept ...
+    assert ST.decide(st, rerun=True).run and ST.decide(st, rerun=True).fresh  # ... unless asked
+    ST.write_status(run, {"state": "failed", "config_hash": h})
+    st = ST.job_state(run, CC.config_hash(other), CC.job_config(other))
+    assert st.state == ST.TODO and st.changed and ST.decide(st).run           # an unfinished one just runs
 
     (run / "checkpoints").mkdir()
     (run / "checkpoints" / "last.ckpt").write_bytes(b"")
-    (run / SW.STATUS_FILE).unlink()
-    assert SW.job_state(run, h).state == SW.PARTIAL
+    (run / RF.STATUS_FILE).unlink()
+    assert ST.job_state(run, h).state == ST.PARTIAL
 
 
 def test_each_launch_keeps_its_own_job_records(tmp_path):
@@ -239,7 +245,7 @@ def test_each_launch_keeps_its_own_job_records(tmp_path):
     import socket
 
     cfg = OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}}, "dry_run": False})
-    jobs = tmp_path / SW.JOBS_DIR
+    jobs = tmp_path / JB.JOBS_DIR
     host = socket.gethostname()
     live = jobs / f"{host}-{os.getppid()}"                  # another launch, still running
     live.mkdir(parents=True)
@@ -250,15 +256,15 @@ def test_each_launch_keeps_its_own_job_records(tmp_path):
     ended.mkdir()
     (ended / "0.json").write_text("{}")
     (jobs / "3.json").write_text("{}")                      # an older version's flat record
-    cb = SW.SweepCallback(exit_on_failure=False)
+    cb = SM.SweepCallback(exit_on_failure=False)
     try:
         cb.on_multirun_start(cfg)
         assert cb.records_dir == jobs / f"{host}-{os.getpid()}" and cb.records_dir.is_dir()
-        assert os.environ[SW.RECORDS_ENV] == str(cb.records_dir)
+        assert os.environ[JB.RECORDS_ENV] == str(cb.records_dir)
     finally:
-        os.environ.pop(SW.RECORDS_ENV, None)
+        os.environ.pop(JB.RECORDS_ENV, None)
     assert (live / "0.json").is_file() and not ended.exists() and not (jobs / "3.json").exists()
-    assert SW.read_records(cb.records_dir) == []
+    assert SM.read_records(cb.records_dir) == []
 
 
 # --- real multiruns ----------------------------------------------------------------------------
@@ -287,7 +293,7 @@ def test_failed_job_is_reported_the_others_finish_exit_is_nonzero(multirun):
     tmp, res, _ = multirun
     dirs = _job_dirs(tmp)
     for (w, until), d in dirs.items():
-        st = json.loads((d / SW.STATUS_FILE).read_text())
+        st = json.loads((d / RF.STATUS_FILE).read_text())
         assert st["started"] and st["finished"] and st["config_hash"]
         if until == "policy":
             assert st["state"] == "done" and st["metrics"]["steps"] == 8 and st["error"] is None
@@ -297,7 +303,7 @@ def test_failed_job_is_reported_the_others_finish_exit_is_nonzero(multirun):
             assert "Traceback" in st["traceback"] and "plan" in st["traceback"]
     assert "4 jobs: 2 done, 2 failed" in res.stdout
     assert re.search(r"│ 1 │ failed .*run_until=bogus", res.stdout), res.stdout[-3000:]
-    summary = json.loads((tmp / "out" / "sweeps" / "fail" / SW.SUMMARY_FILE).read_text())
+    summary = json.loads((tmp / "out" / "sweeps" / "fail" / SM.SUMMARY_FILE).read_text())
     assert summary["counts"] == {"done": 2, "failed": 2}
     assert [j["outcome"] for j in summary["jobs"]] == ["done", "failed", "done", "failed"]
     assert "2 of 4 jobs failed" in res.stderr + res.stdout
@@ -317,10 +323,10 @@ def test_relaunch_skips_finished_jobs_and_resumes_a_killed_one(multirun):
     tmp, _, _ = multirun
     dirs = _job_dirs(tmp)
     done, killed = dirs["0.5", "policy"], dirs["1", "policy"]
-    before = json.loads((done / SW.STATUS_FILE).read_text())
+    before = json.loads((done / RF.STATUS_FILE).read_text())
     # make job #2 look killed after its last checkpoint: status still "running", no final weights
-    st = json.loads((killed / SW.STATUS_FILE).read_text())
-    SW.write_status(killed, {**st, "state": "running", "finished": None})
+    st = json.loads((killed / RF.STATUS_FILE).read_text())
+    ST.write_status(killed, {**st, "state": "running", "finished": None})
     (killed / "policy.ckpt").unlink()
     assert (killed / "checkpoints" / "last.ckpt").is_file()
 
@@ -338,15 +344,15 @@ def test_relaunch_skips_finished_jobs_and_resumes_a_killed_one(multirun):
     out = res.stdout + res.stderr
     assert "4 jobs: 1 done, 1 skipped, 2 failed" in res.stdout, out[-3000:]
     assert f"resuming the policy from {killed / 'checkpoints' / 'last.ckpt'}" in out
-    after = json.loads((done / SW.STATUS_FILE).read_text())
+    after = json.loads((done / RF.STATUS_FILE).read_text())
     assert after["finished"] == before["finished"] and after["attempt"] == 1     # untouched
-    resumed = json.loads((killed / SW.STATUS_FILE).read_text())
+    resumed = json.loads((killed / RF.STATUS_FILE).read_text())
     assert resumed["state"] == "done" and resumed["attempt"] == 2 and (killed / "policy.ckpt").is_file()
     # the resumed job's time adds to the attempt it continued; what ran it is recorded
     assert resumed["total_seconds"] == pytest.approx(st["total_seconds"] + resumed["seconds"], abs=0.11)
     assert resumed["machine"]["cores"] >= 1 and resumed["machine"]["gpu"] == "none"
     assert after["total_seconds"] == before["total_seconds"] == before["seconds"]
-    assert json.loads((dirs["0.5", "bogus"] / SW.STATUS_FILE).read_text())["attempt"] == 2
+    assert json.loads((dirs["0.5", "bogus"] / RF.STATUS_FILE).read_text())["attempt"] == 2
 
 
 @pytest.mark.slow
@@ -372,22 +378,22 @@ def test_a_really_killed_job_resumes_from_its_last_checkpoint(tmp_path):
         except ProcessLookupError:
             pass
         proc.wait()
-    assert json.loads((job / SW.STATUS_FILE).read_text())["state"] == "running"
+    assert json.loads((job / RF.STATUS_FILE).read_text())["state"] == "running"
     res = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "resuming the policy from" in res.stdout + res.stderr
-    st = json.loads((job / SW.STATUS_FILE).read_text())
+    st = json.loads((job / RF.STATUS_FILE).read_text())
     assert st["state"] == "done" and st["attempt"] == 2 and st["metrics"]["steps"] == 120
     assert not math.isnan(st["seconds"])
 
 
 def test_other_ranks_resume_as_rank_zero_decided(tmp_path, monkeypatch):
     cfg = OmegaConf.create({"resume": "auto", "seed": 0})
-    h = SW.config_hash(cfg)
-    monkeypatch.setenv(SW.LAUNCH_ENV, "launch-1")
+    h = CC.config_hash(cfg)
+    monkeypatch.setenv(JB.LAUNCH_ENV, "launch-1")
     # rank 0 turned the finished job into a fresh run (rerun=true): resume=false for every rank
-    SW.write_status(tmp_path, {"state": "running", "config_hash": h, "launch": "launch-1", "resume": False})
-    assert SW._follow_rank_zero(cfg, tmp_path, h).resume is False
+    ST.write_status(tmp_path, {"state": "running", "config_hash": h, "launch": "launch-1", "resume": False})
+    assert JB._follow_rank_zero(cfg, tmp_path, h).resume is False
 
 
 def test_a_running_jobs_status_names_its_machine(tmp_path):
@@ -395,11 +401,11 @@ def test_a_running_jobs_status_names_its_machine(tmp_path):
     seen = {}
 
     def runner(cfg):
-        seen.update(SW.read_status(tmp_path / "run"))
+        seen.update(RF.read_status(tmp_path / "run"))
         return {"metrics": {}}
 
-    SW.run_job(OmegaConf.create({"paths": {"run_dir": str(tmp_path / "run")}, "seed": 0, "num_threads": 1}),
+    JB.run_job(OmegaConf.create({"paths": {"run_dir": str(tmp_path / "run")}, "seed": 0, "num_threads": 1}),
                runner=runner)
-    assert seen["state"] == SW.RUNNING and seen["machine"]["cores"] >= 1
+    assert seen["state"] == ST.RUNNING and seen["machine"]["cores"] >= 1
     assert seen["machine"]["torch_threads"] == 1      # the threads the job asked for, set after this status
-    assert SW.read_status(tmp_path / "run")["state"] == SW.DONE
+    assert RF.read_status(tmp_path / "run")["state"] == ST.DONE

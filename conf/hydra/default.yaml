@@ -22,4 +22,4 @@ job:
 # <sweep dir>/summary.json, and exit status 1 when a job failed (after all of them ran).
 callbacks:
   uvt_sweep:
-    _target_: uvt.sweep.SweepCallback
+    _target_: uvt.sweep.summary.SweepCallback

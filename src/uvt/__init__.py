@@ -3,7 +3,13 @@
 import os
 from pathlib import Path
 
-from omegaconf import OmegaConf
+# OpenMP threads that finished a parallel region sleep instead of spinning (libgomp spins by default):
+# a trainer's idle threads then leave the cores to the env workers and other jobs beside it
+# (benchmarks/bench_contention.py). Read when torch first starts its thread pool, so set before that;
+# an explicit setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from omegaconf import OmegaConf  # noqa: E402
 
 __version__ = "0.1.0"
 

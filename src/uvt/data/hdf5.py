@@ -23,7 +23,7 @@ import h5py
 import numpy as np
 
 from uvt.data.keymap import KeyMap, axis_angle_to_quat, make_key_map
-from uvt.fileio import write_text_atomic
+from uvt.core.fileio import write_text_atomic
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +87,7 @@ def _as_float(name: str, x: Any, dtype, ndim: int) -> np.ndarray:
     return a.astype(dtype, copy=False)
 
 
-def _check_demo_arrays(actions, states, rewards, dones, obs) -> dict[str, np.ndarray]:
+def _check_demo_arrays(actions, states, rewards, dones, obs, frames_later: bool = False) -> dict[str, np.ndarray]:
     """Validate what add_demo was given; return the arrays in layout dtypes, keyed by HDF5 path."""
     out = {"actions": _as_float("actions", actions, np.float32, 2)}
     T = out["actions"].shape[0]
@@ -112,8 +112,10 @@ def _check_demo_arrays(actions, states, rewards, dones, obs) -> dict[str, np.nda
     for key, a in out.items():
         if a.shape[0] != T:
             raise DemoFileError(f"add_demo: {key}: length {a.shape[0]} != {T} steps of actions")
-    if not _image_keys(obs):
+    if not _image_keys(obs) and not frames_later:
         raise DemoFileError("add_demo: obs: no camera frames (uint8 (T, H, W, 3)); got keys " + str(sorted(obs)))
+    if _image_keys(obs) and frames_later:
+        raise DemoFileError("add_demo: frames_later=True but obs has camera frames " + str(_image_keys(obs)))
     try:  # the proprio keys the reader needs, checked now rather than at finalize
         make_key_map(None).proprio_parts(list(obs))
     except KeyError as e:
@@ -208,9 +210,11 @@ class DemoWriter:
 
     # -- recording ---------------------------------------------------------------------------
     def add_demo(self, attempt: int, *, actions, states, rewards, dones, obs: dict[str, np.ndarray],
-                 model_file: str, seed: int) -> None:
+                 model_file: str, seed: int, frames_later: bool = False) -> None:
+        """Record a successful attempt. ``frames_later=True``: ``obs`` holds proprio only, and the
+        camera frames are rendered from ``states`` afterwards (``add_frames``) before ``finalize``."""
         attempt = self._check_attempt(attempt)
-        arrays = _check_demo_arrays(actions, states, rewards, dones, obs)
+        arrays = _check_demo_arrays(actions, states, rewards, dones, obs, frames_later)
         if not isinstance(model_file, str) or not model_file:
             raise DemoFileError("add_demo: model_file must be a non-empty MJCF XML string")
         attrs = {"num_samples": int(arrays["actions"].shape[0]), "model_file": model_file,
@@ -222,6 +226,40 @@ class DemoWriter:
         _fsync(tmp)
         os.replace(tmp, final)
         self._demos[attempt] = final
+
+    def frames_missing(self) -> list[int]:
+        """Attempts recorded with ``frames_later=True`` whose frames are not rendered yet."""
+        out = []
+        for attempt, shard in sorted(self._demos.items()):
+            with h5py.File(shard, "r") as f:
+                if not _image_keys({k: v for k, v in f["demo/obs"].items()}):
+                    out.append(attempt)
+        return out
+
+    def shard(self, attempt: int) -> Path:
+        return self._demos[attempt]
+
+    def add_frames(self, attempt: int, frames: Mapping[str, np.ndarray]) -> None:
+        """Add the camera frames (``{"<camera>_image": uint8 (T, H, W, 3)}``) of a demo recorded with
+        ``frames_later=True``: the shard is rewritten beside itself and renamed over (kill-safe)."""
+        shard = self._demos[attempt]
+        tmp = shard.with_name(shard.name + TMP_SUFFIX)
+        with h5py.File(shard, "r") as src, h5py.File(tmp, "w") as dst:
+            T = int(src["demo"].attrs["num_samples"])
+            src.copy(src["demo"], dst, name="demo")
+            arrays = {}
+            for key, v in frames.items():
+                a = np.asarray(v)
+                if a.dtype != np.uint8 or a.ndim != 4 or a.shape[0] != T or a.shape[-1] != 3:
+                    raise DemoFileError(f"add_frames: {key}: expected uint8 ({T}, H, W, 3), got {a.dtype} {a.shape}")
+                if key in dst["demo/obs"]:
+                    raise DemoFileError(f"add_frames: attempt {attempt} already has obs/{key}")
+                arrays[f"obs/{key}"] = a
+            if not arrays:
+                raise DemoFileError("add_frames: no frames given")
+            _write_demo_group(dst["demo"], arrays, {})
+        _fsync(tmp)
+        os.replace(tmp, shard)
 
     def add_failure(self, attempt: int, seed: int) -> None:
         attempt = self._check_attempt(attempt)
@@ -235,6 +273,10 @@ class DemoWriter:
             raise RuntimeError(f"{self.path}: writer already finalized")
         if not self._demos:
             raise DemoFileError(f"{self.part}: no successful demo recorded; nothing to finalize")
+        pending = self.frames_missing()
+        if pending:
+            raise DemoFileError(f"{self.part}: attempts {pending[:10]} have no camera frames yet (recorded with "
+                                f"frames_later=True); render them (add_frames) before finalize")
         names = [demo_name(i) for i in range(len(self._demos))]
         train, valid = split_demos(names, train_fraction, split_seed)
         tmp = self.path.with_name(self.path.name + TMP_SUFFIX)

@@ -28,20 +28,12 @@ from typing import Any
 import lightning as L
 import torch
 
+from uvt.core.config import plain_mapping
 from uvt.eval.metrics import EvalResults
 from uvt.eval.video import log_videos
 
 log = logging.getLogger(__name__)
 FAST_DEV_MAX_STEPS = 5   # episode length of the fast_dev_run smoke evaluation
-
-
-def _plain(cfg: Any) -> dict:
-    from uvt.eval.runner import _plain as plain
-
-    out = plain(cfg)
-    if not isinstance(out, Mapping):
-        raise TypeError(f"eval_cfg must be a mapping (a conf/eval/*.yaml node), got {type(out).__name__}")
-    return dict(out)
 
 
 class RolloutEvalCallback(L.Callback):
@@ -50,7 +42,7 @@ class RolloutEvalCallback(L.Callback):
 
     def __init__(self, eval_cfg: Mapping, every_steps: Iterable[int] | None = None, at_end: bool | None = None,
                  output_dir: str | Path = "eval", run_fn: Callable[..., EvalResults] | None = None):
-        self.eval_cfg = _plain(eval_cfg)
+        self.eval_cfg = plain_mapping(eval_cfg, "eval_cfg (a conf/eval/*.yaml node)")
         steps = self.eval_cfg.get("every_steps") if every_steps is None else every_steps
         self.every_steps = sorted({int(s) for s in (steps or [])})
         if any(s < 0 for s in self.every_steps):
@@ -74,7 +66,7 @@ class RolloutEvalCallback(L.Callback):
         """The callback an eval config asks for, or None when it is absent or ``enabled: false``."""
         if eval_cfg is None:
             return None
-        cfg = _plain(eval_cfg)
+        cfg = plain_mapping(eval_cfg, "eval_cfg (a conf/eval/*.yaml node)")
         if not cfg.get("enabled", True):
             return None
         return cls(cfg, output_dir=output_dir, **kwargs)

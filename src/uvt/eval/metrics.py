@@ -20,13 +20,14 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+from uvt.sim.episode import REASONS as EPISODE_REASONS
+
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 
 # Why an episode ended. "success" is the only one that is not a failure; a half success is scored from
 # the half_success flag, whatever the reason.
-FAILURE_REASONS = ("timeout", "dropped_object", "sim_instability", "nonfinite_action", "worker_crash",
-                   "worker_timeout")
-REASONS = ("success", *FAILURE_REASONS)
+REASONS = (*EPISODE_REASONS, "worker_crash", "worker_timeout")   # the evaluator adds its workers' failures
+FAILURE_REASONS = tuple(r for r in REASONS if r != "success")
 NO_PERTURBATION = "none"
 
 

@@ -25,12 +25,15 @@ from typing import Any
 
 import numpy as np
 
+from uvt.core.config import to_plain
+from uvt.core.protocols import is_policy, require_policy
 from uvt.eval.metrics import NO_PERTURBATION, EpisodeRecord, EvalResults
 from uvt.eval.video import FPS, write_video
 from uvt.sim.env import DEFAULT_CAMERAS
 from uvt.sim.runner import episode_seed
-from uvt.sim.tasks import TaskSpec, get_suite, get_task, suites
-from uvt.sim.vector_env import EnvSpec, EpisodeRequest, VectorEnv, fit_actions
+from uvt.sim.tasks import TaskSpec, get_suite, get_task, suite_names
+from uvt.sim.episode import fit_actions
+from uvt.sim.vector_env import EnvSpec, EpisodeRequest, VectorEnv
 
 log = logging.getLogger(__name__)
 
@@ -44,12 +47,12 @@ def resolve_tasks(suite_or_tasks: str | TaskSpec | Sequence[str | TaskSpec]) -> 
     if isinstance(suite_or_tasks, TaskSpec):
         return [suite_or_tasks]
     if isinstance(suite_or_tasks, str):
-        if suite_or_tasks in suites():
+        if suite_or_tasks in suite_names():
             return get_suite(suite_or_tasks)
         try:
             return [get_task(suite_or_tasks)]
         except KeyError:
-            raise KeyError(f"{suite_or_tasks!r} is neither a suite ({sorted(suites())}) "
+            raise KeyError(f"{suite_or_tasks!r} is neither a suite ({suite_names()}) "
                            f"nor a registered task") from None
     tasks = [t if isinstance(t, TaskSpec) else get_task(t) for t in suite_or_tasks]
     if not tasks:
@@ -58,17 +61,6 @@ def resolve_tasks(suite_or_tasks: str | TaskSpec | Sequence[str | TaskSpec]) -> 
     if len(set(names)) != len(names):
         raise ValueError(f"tasks listed twice: {sorted(n for n, c in Counter(names).items() if c > 1)}")
     return tasks
-
-
-def _plain(cfg: Any) -> Any:
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig | ListConfig):
-            return OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover - omegaconf ships with hydra
-        pass
-    return cfg
 
 
 def _is_single(cfg: Mapping) -> bool:
@@ -81,7 +73,7 @@ def resolve_perturbations(perturbation: Any) -> list[tuple[str, dict | None]]:
     bad one fails before any worker starts."""
     from uvt.sim.perturb import Perturbation, build_perturbation
 
-    perturbation = _plain(perturbation)
+    perturbation = to_plain(perturbation)
     if perturbation is None:
         return [(NO_PERTURBATION, None)]
     if isinstance(perturbation, Perturbation):
@@ -177,10 +169,10 @@ def _policy_kind(policy: Any) -> tuple[Any, Any]:
         if policy != "expert":
             raise ValueError(f"policy string must be 'expert' (the tasks' scripted experts), got {policy!r}")
         return None, "expert"
-    if hasattr(policy, "predict_action") and not isinstance(policy, type):
-        if not callable(getattr(policy, "reset", None)):
-            raise TypeError(f"{type(policy).__name__} has predict_action but no reset(); see the policy protocol")
+    if is_policy(policy):
         return policy, None
+    if callable(getattr(policy, "predict_action", None)) and not isinstance(policy, type):
+        require_policy(policy)   # names what the policy protocol misses
     if callable(policy):
         return None, policy   # a factory(env, seed) -> policy, called inside each worker
     raise TypeError(f"policy must have predict_action/reset, be 'expert', or be a factory(env, seed); "
@@ -224,6 +216,10 @@ def run(policy: Any, suite_or_tasks: str | TaskSpec | Sequence[str | TaskSpec], 
         raise ValueError(f"execute_steps must be >= 1 or None (the whole chunk), got {execute_steps}")
     if episode_timeout_s <= 0:
         raise ValueError(f"episode_timeout_s must be > 0, got {episode_timeout_s}")
+    for t in tasks:
+        if t.init_states is not None and trials_per_task > (n := len(t.init_states())):
+            raise ValueError(f"task {t.name!r} has {n} fixed initial states (trial i starts from state i); "
+                             f"trials_per_task={trials_per_task} asks for more")
     cameras = tuple(cameras)
     image_size = policy_image_size(parent_policy, image_size)
     if parent_policy is not None:
@@ -263,11 +259,13 @@ class _Loop:
         self.env_steps = 0
 
     def request(self, tr: _Trial) -> EpisodeRequest:
+        # a benchmark with fixed initial states (LIBERO): trial i starts from state i, as published numbers do
+        init = tr.index if tr.task.init_states is not None else None
         return EpisodeRequest(task=tr.task.name, seed=tr.seed,
                               max_steps=tr.task.horizon if self.max_steps is None else int(self.max_steps),
                               perturbation=tr.perturbation, perturbation_cfg=tr.perturbation_cfg,
                               video=self.video_dir is not None and tr.index == 0,
-                              local_policy=self.local, execute_steps=self.execute_steps)
+                              local_policy=self.local, execute_steps=self.execute_steps, init_state=init)
 
     def run(self) -> EvalResults:
         t0 = time.monotonic()
@@ -420,7 +418,7 @@ def config_tasks(cfg: Mapping) -> list[TaskSpec]:
 
 def run_kwargs(cfg: Mapping) -> dict:
     """``run`` keyword arguments from an eval config (unknown keys are an error: typos fail loudly)."""
-    cfg = dict(_plain(cfg))
+    cfg = dict(to_plain(cfg))
     unknown = sorted(set(cfg) - set(RUN_KEYS) - set(CALLBACK_KEYS))
     if unknown:
         raise KeyError(f"unknown eval config keys {unknown}; valid: {sorted(RUN_KEYS + CALLBACK_KEYS)}")
@@ -446,7 +444,7 @@ def run_config(policy: Any, cfg: Mapping, video_dir: str | Path | None = None, *
     """Evaluate as the eval config says (``conf/eval/*.yaml``). Videos go to ``video_dir`` when the
     config's ``video`` is true; ``overrides`` replace ``run`` arguments (``tasks`` replaces the task
     list; the callback's fast_dev_run uses them)."""
-    cfg = dict(_plain(cfg))
+    cfg = dict(to_plain(cfg))
     kw = run_kwargs(cfg)
     kw.update(overrides)
     tasks = kw.pop("tasks") if "tasks" in kw else config_tasks(cfg)

@@ -1,4 +1,4 @@
-"""Episode videos: mp4 files written with OpenCV, and their upload to wandb when the run logs there."""
+"""Episode videos: H.264 mp4 files (imageio-ffmpeg), and their upload to wandb when the run logs there."""
 
 from __future__ import annotations
 
@@ -13,23 +13,30 @@ FPS = 20   # robosuite control frequency used by make_env: the video plays in re
 
 
 def write_video(frames: np.ndarray, path: str | Path, fps: int = FPS) -> Path:
-    """Write RGB uint8 frames (T, H, W, 3) to an mp4 (codec mp4v)."""
-    import cv2
+    """Write RGB uint8 frames (T, H, W, 3) to an H.264 mp4 (yuv420p, so browsers and wandb play it),
+    through imageio-ffmpeg's bundled ffmpeg. Odd sizes are padded by one pixel (4:2:0 needs even ones).
+    Written beside ``path`` and renamed, so a killed run leaves no half video."""
+    import imageio_ffmpeg
+
+    from uvt.core.fileio import atomic_path
 
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8 or len(frames) == 0:
         raise ValueError(f"frames must be uint8 (T, H, W, 3) with T >= 1, got {frames.dtype} {frames.shape}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     h, w = frames.shape[1:3]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
-    if not writer.isOpened():
-        raise RuntimeError(f"OpenCV could not open a mp4v writer for {path}")
-    try:
-        for f in frames:
-            writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
-    finally:
-        writer.release()
+    if h % 2 or w % 2:
+        frames = np.pad(frames, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+        h, w = frames.shape[1:3]
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=float(fps), codec="libx264", pix_fmt_out="yuv420p",
+                                             macro_block_size=1, output_params=["-f", "mp4"], ffmpeg_log_level="error")
+        writer.send(None)   # start the encoder
+        try:
+            for f in frames:
+                writer.send(np.ascontiguousarray(f))
+        finally:
+            writer.close()
     return path
 
 

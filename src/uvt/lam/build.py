@@ -9,21 +9,11 @@ from pathlib import Path
 
 import torch
 
+from uvt.core.config import plain_mapping
+
 from .models import LAM_CLASSES, LAMBase
 
 CHECKPOINT_FORMAT = "uvt.lam/1"
-
-
-def _plain(cfg) -> dict:
-    try:
-        from omegaconf import DictConfig, OmegaConf
-        if isinstance(cfg, DictConfig):
-            return OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
-    if not isinstance(cfg, dict):
-        raise ValueError(f"LAM config must be a dict (or DictConfig), got {type(cfg).__name__}")
-    return cfg
 
 
 def _resolve_class(target: str) -> type:
@@ -43,7 +33,7 @@ def _resolve_class(target: str) -> type:
 def build_lam(lam_cfg) -> LAMBase:
     """LAM from the ``lam`` config group: ``model`` ({_target_, ...constructor kwargs}), ``view_index``
     and ``frame_gap`` (recorded on the model)."""
-    cfg = _plain(lam_cfg)
+    cfg = plain_mapping(lam_cfg, "LAM config")
     if "model" not in cfg or "_target_" not in (cfg["model"] or {}):
         raise ValueError(f"LAM config needs model._target_ (e.g. uvt.lam.models.FeatureLAM); got keys {sorted(cfg)}")
     kwargs = dict(cfg["model"])

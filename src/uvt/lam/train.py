@@ -16,10 +16,12 @@ from pathlib import Path
 
 import lightning as L
 
-from uvt.loggers import progress_bar
+from uvt.core.progress import progress_bar
 
 from .batch import lam_inputs
-from .build import _plain, save_lam
+from uvt.core.config import plain_mapping
+
+from .build import save_lam
 from .metrics import lam_quality_metrics
 from .module import LAMModule
 from .protocol import check_frames
@@ -47,7 +49,7 @@ def train_lam(lam_cfg, train_loader, val_loader, *, max_steps: int, out_dir: str
               seed: int, trainer_kwargs: dict | None = None):
     """Train the LAM described by ``lam_cfg`` (the ``lam`` config group as a dict) for ``max_steps``.
     Returns (lam in eval mode, metrics dict); metrics come from ``val_loader`` (train_loader if None)."""
-    cfg = _plain(lam_cfg)
+    cfg = plain_mapping(lam_cfg, "LAM config")
     if int(max_steps) < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     m = dict(cfg.get("metrics") or {})

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 from hydra.utils import get_class
 
+from uvt.core.config import to_plain
 from uvt.policy.backbones.base import require_model_dir
 from uvt.policy.module import VLAModule
 from uvt.policy.tokenizer import tokenizer_state
@@ -20,12 +21,7 @@ MODEL_DIR_KEYS = ("pretrained_path", "lm_path", "vision_path")
 
 
 def _plain(cfg: Any, what: str) -> dict:
-    try:
-        from omegaconf import DictConfig, OmegaConf
-        if isinstance(cfg, DictConfig):
-            cfg = OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover - omegaconf ships with hydra
-        pass
+    cfg = to_plain(cfg)
     if not isinstance(cfg, dict) or "_target_" not in cfg:
         raise ValueError(f"{what} config must be a mapping with a `_target_` (see conf/{what}/*.yaml), got {cfg!r}")
     return dict(cfg)
@@ -59,6 +55,21 @@ def _uvt_parts(mvae_artifact: Any, chunk: int, action_dim: int, action_stats: di
     return cfg, art.model.action_decoder, mvae_stats
 
 
+def check_backbone_paths(backbone_cfg) -> None:
+    """Real backbones: fail now, with the fix, rather than deep inside transformers (the pipeline calls
+    this before any stage runs)."""
+    backbone_cfg = _plain(backbone_cfg, "backbone")
+    for key in MODEL_DIR_KEYS:
+        if backbone_cfg.get(key):
+            require_model_dir(backbone_cfg[key], key)
+    tok_cfg = dict(backbone_cfg.get("tokenizer") or {"kind": "word"})
+    if tok_cfg.get("kind") == "pretrained" and not tok_cfg.get("path"):
+        model_dir = backbone_cfg.get("pretrained_path") or backbone_cfg.get("lm_path")
+        require_model_dir(model_dir, "pretrained_path" if "pretrained_path" in backbone_cfg else "lm_path")
+    elif tok_cfg.get("path") and not Path(tok_cfg["path"]).expanduser().is_dir():
+        raise FileNotFoundError(f"backbone.tokenizer.path={tok_cfg['path']}: no such directory")
+
+
 def build_policy(backbone_cfg, head_cfg, target_cfg, *, action_stats: dict, proprio_stats: dict, chunk: int,
                  action_dim: int, proprio_dim: int, num_views: int, image_size: int | tuple[int, int],
                  instructions: list[str], mvae_artifact=None, lam_meta: dict | None = None,
@@ -72,14 +83,9 @@ def build_policy(backbone_cfg, head_cfg, target_cfg, *, action_stats: dict, prop
     proprio_stats = _stats(proprio_stats, "proprio_stats")
     tcls = get_class(target_cfg["_target_"])
 
-    # Real backbones: fail now, with the fix, rather than deep inside transformers.
-    for key in MODEL_DIR_KEYS:
-        if backbone_cfg.get(key):
-            require_model_dir(backbone_cfg[key], key)
+    check_backbone_paths(backbone_cfg)
     tok_cfg = dict(backbone_cfg.get("tokenizer") or {"kind": "word"})
     model_dir = backbone_cfg.get("pretrained_path") or backbone_cfg.get("lm_path")
-    if tok_cfg.get("kind") == "pretrained" and not tok_cfg.get("path"):
-        require_model_dir(model_dir, "pretrained_path" if "pretrained_path" in backbone_cfg else "lm_path")
 
     mvae_config = decoder = None
     if getattr(tcls, "name", None) == "uvt":
@@ -108,8 +114,17 @@ def load_policy(ckpt_path: str | Path, map_location: str | torch.device = "cpu")
     """Rebuild a trained policy from a Lightning checkpoint (loads with weights_only=True). Real
     backbones are rebuilt from their config only (the checkpoint holds every weight); the tokenizer of
     a real backbone is read from its model directory."""
-    ckpt = torch.load(ckpt_path, map_location=map_location, weights_only=True)
-    if "hyper_parameters" not in ckpt or "state_dict" not in ckpt:
+    ckpt_path = Path(ckpt_path)
+    if not ckpt_path.is_file():
+        raise FileNotFoundError(f"checkpoint {ckpt_path}: no such file")
+    try:
+        ckpt = torch.load(ckpt_path, map_location=map_location, weights_only=True)
+    except Exception as e:  # torch's own message advises weights_only=False: wrong (and unsafe) for a bad file
+        raise ValueError(f"{ckpt_path} ({ckpt_path.stat().st_size} bytes) is not a readable uvt policy checkpoint: "
+                         f"torch.load failed with {type(e).__name__}, so it is truncated, corrupt, or not a torch "
+                         f"checkpoint at all; policy checkpoints are the policy.ckpt / checkpoints/last.ckpt "
+                         f"files of a run directory") from None
+    if not isinstance(ckpt, dict) or "hyper_parameters" not in ckpt or "state_dict" not in ckpt:
         raise ValueError(f"{ckpt_path} is not a VLAModule checkpoint (no hyper_parameters/state_dict)")
     module = VLAModule(**ckpt["hyper_parameters"], load_pretrained=False)
     module.load_state_dict(ckpt["state_dict"])

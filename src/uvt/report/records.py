@@ -31,6 +31,8 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from uvt.core.config import config_hash
+
 from uvt.eval.metrics import TABLE_COLUMNS
 from uvt.report.runs import ReportError, discover, is_run_dir, load_run, sweep_grid
 
@@ -231,10 +233,8 @@ def from_report(report_dir: Path, configs: Path, dst: Path, note: str = "") -> l
 
 
 def _config_hash(path: Path) -> str | None:
-    """``uvt.sweep.config_hash`` of a saved job config: ``paths`` (Hydra-only interpolations) and
+    """``uvt.core.config.config_hash`` of a saved job config: ``paths`` (Hydra-only interpolations) and
     ``hydra`` are left out of the hash anyway, so the rest resolves outside Hydra; None if it does not."""
-    from uvt.sweep import config_hash
-
     cfg = OmegaConf.create(OmegaConf.to_container(OmegaConf.load(path), resolve=False))
     for k in ("paths", "hydra"):
         cfg.pop(k, None)

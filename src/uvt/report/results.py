@@ -33,7 +33,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from uvt.machine import describe, machine_info
+from uvt.core.machine import describe, machine_info
 from uvt.report import findings as F
 from uvt.report.build import Report, build_report
 from uvt.report.records import keep
@@ -548,7 +548,7 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
     L += [_machine_time_line(machine_time(others), _untimed_done(statuses)), ""]
     L += body
     page.parent.mkdir(parents=True, exist_ok=True)
-    from uvt.fileio import write_text_atomic
+    from uvt.core.fileio import write_text_atomic
 
     write_text_atomic(page, "\n".join(L).rstrip() + "\n")
     return page

@@ -23,14 +23,15 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from uvt.core.config import RESULT_NEUTRAL_KEYS
+
 RESULTS_RE = re.compile(r"^results_(\d+)\.csv$")
 RESULTS_COLUMNS = ("perturbation", "suite", "task", "trials", "full", "half")   # read from results_<step>.csv
 TARGET_ORDER = ("action", "two_head", "uvt")   # the paper's row order (Table III)
 NO_LAM = "-"
-# Config keys that never make two runs different methods: seeds are aggregated over, the rest are
-# where/how a run ran or how it was measured (the evaluation is reported in its own columns).
-DEFAULT_IGNORE = ("seed", "run_name", "paths", "hydra", "num_threads", "resume", "force", "run_until", "dry_run",
-                  "rerun", "objective", "eval", "logger", "trainer.enable_progress_bar", "data.workers",
+# Config keys that never make two runs different methods: how a job runs (RESULT_NEUTRAL_KEYS), seeds
+# (aggregated over), and how it was measured (the evaluation is reported in its own columns).
+DEFAULT_IGNORE = (*RESULT_NEUTRAL_KEYS, "seed", "run_name", "hydra", "run_until", "objective", "eval",
                   "data.num_workers")
 
 

@@ -21,6 +21,8 @@ import sys
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
+import numpy as np
+
 from uvt.sim.env import DEFAULT_CAMERAS, env_args as make_env_args
 from uvt.sim.runner import EpisodeResult, episode_seed, expert_rng, rollout
 from uvt.sim.tasks import TaskSpec, get_suite, get_task
@@ -38,26 +40,117 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+RENDER_MODES = ("inline", "replay")
+# A demo whose objects all start within this distance (m) of a benchmark's fixed evaluation initial
+# state is refused: evaluation scenes stay held out (docs/libero.md).
+HELD_OUT_TOL_M = 0.005
+
+
 # -- one attempt (runs in a worker process, or in-process with workers=1) ------------------------
 _WORKER_ENV = None
+_WORKER_RENDERS = True
 
 
-def _init_worker(task: str | TaskSpec, image_size: int, cameras: tuple[str, ...], controller: str, seed: int) -> None:
-    global _WORKER_ENV
+def _init_worker(task: str | TaskSpec, image_size: int, cameras: tuple[str, ...], controller: str, seed: int,
+                 render: bool = True) -> None:
+    global _WORKER_ENV, _WORKER_RENDERS
     from uvt.sim.env import make_env
 
     # every worker builds the same model (construction seed), so an attempt's episode depends on its seed only
-    _WORKER_ENV = make_env(task, image_size=image_size, cameras=cameras, render=True, controller=controller, seed=seed)
+    _WORKER_ENV = make_env(task, image_size=image_size, cameras=cameras, render=render, controller=controller,
+                           seed=seed)
+    _WORKER_RENDERS = render
+
+
+def _free_body_positions(env, states: np.ndarray) -> np.ndarray:
+    """(N, bodies, 3) positions of the free bodies (the objects) in flattened states (time, qpos, qvel)."""
+    m = env.raw.sim.model._model
+    adr = [int(m.jnt_qposadr[j]) for j in range(m.njnt) if m.jnt_type[j] == 0]   # mjJNT_FREE
+    qpos = np.asarray(states)[:, 1:1 + m.nq]
+    return np.stack([qpos[:, a:a + 3] for a in adr], axis=1) if adr else np.zeros((len(qpos), 0, 3))
+
+
+def held_out_distance(env, initial_state: np.ndarray) -> float:
+    """How far (m) a demo's initial scene is from the nearest fixed evaluation initial state of its task:
+    the largest object displacement to the closest such state (inf for a task without them)."""
+    if env.task.init_states is None:
+        return float("inf")
+    bench = _free_body_positions(env, env.task.init_states())
+    mine = _free_body_positions(env, np.asarray(initial_state)[None])[0]
+    if bench.shape[1] == 0:
+        return float("inf")
+    return float(np.min(np.max(np.linalg.norm(bench - mine[None], axis=-1), axis=1)))
 
 
 def _run_attempt(attempt: int, ep_seed: int) -> tuple[int, int, EpisodeResult]:
     env = _WORKER_ENV
     expert = env.task.make_expert(env, expert_rng(ep_seed))
-    res = rollout(env, expert, max_steps=env.task.horizon, record=True, seed=ep_seed)
+    res = rollout(env, expert, max_steps=env.task.horizon, record=True, seed=ep_seed, record_images=_WORKER_RENDERS)
+    if res.success and held_out_distance(env, res.initial_state) < HELD_OUT_TOL_M:
+        log.warning("%s attempt %d: its scene is a benchmark evaluation initial state; not used as a demo",
+                    env.task.name, attempt)
+        res.success = False
     if not res.success:   # nothing of a failure is kept but its seed: do not ship the frames back
         res.actions = res.states = res.rewards = res.dones = None
         res.obs, res.model_file = {}, ""
     return attempt, ep_seed, res
+
+
+# -- replay rendering: frames from the recorded states, in parallel, resumable --------------------------
+def _render_shard(attempt: int, shard: str) -> tuple[int, dict[str, np.ndarray]]:
+    """The camera frames of a recorded demo, rendered from its states in the worker's env."""
+    import h5py
+
+    env = _WORKER_ENV
+    with h5py.File(shard, "r") as f:
+        states = f["demo/states"][()]
+    if states.shape[1] != env.sim_state().shape[0]:
+        raise ValueError(f"{shard}: states have {states.shape[1]} values, the render env's scene has "
+                         f"{env.sim_state().shape[0]}: the demo was recorded in another scene")
+    frames = {k: np.empty((len(states), env.image_size, env.image_size, 3), np.uint8) for k in env.image_keys}
+    for t, state in enumerate(states):
+        env.set_sim_state(state)
+        for k, img in zip(env.image_keys, env.render_images()):
+            frames[k][t] = img.transpose(1, 2, 0)
+    return attempt, frames
+
+
+def render_frames(writer, spec: TaskSpec, image_size: int, cameras: tuple[str, ...], controller: str, seed: int,
+                  workers: int, progress: bool = True) -> int:
+    """Render the frames of every demo of ``writer`` recorded without them; returns how many. Killed,
+    it resumes with the demos still missing frames (each is written atomically)."""
+    todo = writer.frames_missing()
+    if not todo:
+        return 0
+    init_args = (spec.name if _registered(spec) else spec, int(image_size), tuple(cameras), controller, int(seed), True)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), desc=f"render {spec.name}", unit="demo", dynamic_ncols=True)
+    try:
+        if workers == 1 or len(todo) == 1:
+            _init_worker(*init_args)
+            try:
+                for attempt in todo:
+                    writer.add_frames(*_render_shard(attempt, str(writer.shard(attempt))))
+                    bar is not None and bar.update(1)
+            finally:
+                _WORKER_ENV.close()
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn"),
+                                     initializer=_init_worker, initargs=init_args) as pool:
+                futures = [pool.submit(_render_shard, a, str(writer.shard(a))) for a in todo]
+                for fut in as_completed(futures):
+                    writer.add_frames(*fut.result())
+                    bar is not None and bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return len(todo)
 
 
 # -- collection ----------------------------------------------------------------------------------
@@ -77,14 +170,19 @@ def _check_existing(path: Path, env_args: dict, demos_per_task: int) -> None:
 def collect_task(task: str | TaskSpec, out_dir: str | os.PathLike, demos_per_task: int = 50, image_size: int = 64,
                  cameras: Sequence[str] = DEFAULT_CAMERAS, seed: int = 0, workers: int | None = None,
                  train_fraction: float = 0.9, max_attempts: int | None = None, controller: str = "OSC_POSE",
-                 progress: bool = True, stop_after: int | None = None) -> Path:
+                 progress: bool = True, stop_after: int | None = None, render: str = "inline") -> Path:
     """Collect ``demos_per_task`` successful expert demos of ``task`` into ``out_dir/<Task>.hdf5``.
 
     An existing finished file with the same settings is returned as is; a ``.part`` left by an
     interrupted run is resumed. ``max_attempts`` (default ``2 * demos_per_task + 20``) bounds the
     episodes tried before giving up with an error (the ``.part`` is kept). ``stop_after`` commits at
     most that many attempts in this call and returns without finalizing (for tests of resuming).
+    ``render``: ``inline`` renders the frames while the expert acts; ``replay`` runs the experts
+    physics-only and renders the frames from the recorded states afterwards, in parallel (the same
+    pixels; for scenes where rendering dominates, LIBERO's, and where most attempts are kept).
     """
+    if render not in RENDER_MODES:
+        raise ValueError(f"render={render!r}; valid: {list(RENDER_MODES)}")
     from uvt.data.hdf5 import DemoWriter
 
     spec = get_task(task) if isinstance(task, str) else task
@@ -119,7 +217,7 @@ def collect_task(task: str | TaskSpec, out_dir: str | os.PathLike, demos_per_tas
         nonlocal committed_this_call
         if res.success:
             writer.add_demo(attempt, actions=res.actions, states=res.states, rewards=res.rewards, dones=res.dones,
-                            obs=res.obs, model_file=res.model_file, seed=ep_seed)
+                            obs=res.obs, model_file=res.model_file, seed=ep_seed, frames_later=render == "replay")
         else:
             writer.add_failure(attempt, ep_seed)
         committed_this_call += 1
@@ -129,7 +227,7 @@ def collect_task(task: str | TaskSpec, out_dir: str | os.PathLike, demos_per_tas
 
     bar = _progress(spec.name, demos_per_task, writer.num_demos, progress)
     # workers look the task up by name (a registered spec pickles as its name); in-process takes the spec
-    init_args = (spec, int(image_size), cameras, controller, int(seed))
+    init_args = (spec, int(image_size), cameras, controller, int(seed), render == "inline")
     try:
         if workers == 1:
             _init_worker(*init_args)
@@ -154,6 +252,7 @@ def collect_task(task: str | TaskSpec, out_dir: str | os.PathLike, demos_per_tas
         if stop_after is not None and committed_this_call >= stop_after:
             return writer.part
         _check_budget(spec, max_attempts, max_attempts, writer)
+    render_frames(writer, spec, int(image_size), cameras, controller, int(seed), workers, progress)
     return writer.finalize(train_fraction=train_fraction, split_seed=seed)
 
 
@@ -250,7 +349,8 @@ def collect_data(data_cfg: Mapping, out_dir: str | os.PathLike, progress: bool =
         demos_per_task=int(data_cfg["demos_per_task"]), image_size=int(data_cfg["image_size"]),
         cameras=tuple(data_cfg["cameras"]), seed=int(data_cfg["seed"]),
         workers=None if data_cfg.get("workers") is None else int(data_cfg["workers"]),
-        train_fraction=float(data_cfg.get("train_fraction", 0.9)), progress=progress)
+        train_fraction=float(data_cfg.get("train_fraction", 0.9)), progress=progress,
+        render=str(data_cfg.get("render") or "inline"))
 
 
 def main(argv: Sequence[str] | None = None) -> list[Path]:

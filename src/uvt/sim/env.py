@@ -3,7 +3,8 @@
 ``make_env(task)`` returns a ``SimEnv``: a thin wrapper over the robosuite env that
 
 * emits observations in the contract format (docs/architecture.md): ``images`` uint8 (V, 3, H, W) in
-  camera order, ``proprio`` float32 (eef pos 3 + eef quat 4 + gripper qpos 2, per arm, concatenated
+  camera order, rendered only for the steps that are observed (``step(a, observe=False)`` skips the
+  cameras, which cost 10-20x a physics step in LIBERO's scenes), ``proprio`` float32 (eef pos 3 + eef quat 4 + gripper qpos 2, per arm, concatenated
   over arms), and robosuite's own obs dict under ``raw`` (privileged state for experts);
 * reseeds robosuite's generator on ``reset(seed)``, so one seed gives one initial scene;
 * calls an optional perturbation object's hooks (duck typed: ``on_reset``, ``on_obs``,
@@ -41,7 +42,7 @@ def _robosuite():
     import robosuite.macros as macros
 
     macros.IMAGE_CONVENTION = "opencv"  # read when camera observables are built (at env construction)
-    logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
+    logging.getLogger("robosuite_logs").setLevel(logging.WARNING)   # its INFO chatter off, warnings on
     return robosuite
 
 
@@ -129,8 +130,10 @@ class SimEnv:
                              f"but robosuite env {task.env_name!r} takes {self.action_dim}")
 
     # -- episode ---------------------------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> dict:
-        """Start an episode. With ``seed`` the initial scene (and any perturbation) is reproducible."""
+    def reset(self, seed: int | None = None, init_state: np.ndarray | None = None) -> dict:
+        """Start an episode. With ``seed`` the initial scene (and any perturbation) is reproducible;
+        ``init_state`` (a flattened MuJoCo state, e.g. one of LIBERO's fixed initial states) replaces
+        the sampled scene."""
         if seed is not None:
             # The placement samplers hold a reference to env.rng: reseed it in place.
             self.raw.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
@@ -138,6 +141,8 @@ class SimEnv:
         raw_obs = self.raw.reset()
         if self.fast_render and self.render:
             apply_fast_render(self.raw)  # no-op after the first call; covers a context rebuilt by robosuite
+        if init_state is not None:
+            raw_obs = self._set_init_state(init_state)
         self.steps = 0
         self.instruction = self.task.instruction
         p = self.perturbation
@@ -150,9 +155,20 @@ class SimEnv:
                 self.instruction = p.instruction(self.task, self._pert_rng)
         return self._obs(raw_obs)
 
-    def step(self, action: np.ndarray) -> tuple[dict, float, bool, dict]:
+    def _set_init_state(self, state: np.ndarray) -> dict:
+        state = np.asarray(state, dtype=np.float64).reshape(-1)
+        size = self.sim_state().shape[0]
+        if state.shape != (size,):
+            raise ValueError(f"task {self.task.name!r}: init state has {state.shape[0]} values, the scene's "
+                             f"state has {size}")
+        self.raw.sim.set_state_from_flattened(state)
+        self.raw.sim.forward()
+        return self.raw._get_observations(force_update=True)
+
+    def step(self, action: np.ndarray, observe: bool = True) -> tuple[dict, float, bool, dict]:
         """One control step. ``done`` is True once the task's horizon is reached (success is checked
-        by the caller with ``check_success``)."""
+        by the caller with ``check_success``). ``observe=False`` renders nothing: ``obs["images"]`` is
+        None (proprio and ``raw`` are filled); ``observe()`` renders the current state later."""
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if action.shape != (self.action_dim,):
             raise ValueError(f"task {self.task.name!r}: action must have shape ({self.action_dim},), got {action.shape}")
@@ -160,19 +176,31 @@ class SimEnv:
             raise ValueError(f"task {self.task.name!r}: action has non-finite values: {action}")
         raw_obs, reward, _, info = self.raw.step(action)
         self.steps += 1
-        return self._obs(raw_obs), float(reward), self.steps >= self.task.horizon, info
+        return self._obs(raw_obs, observe), float(reward), self.steps >= self.task.horizon, info
 
-    def _obs(self, raw_obs: dict) -> dict:
+    def observe(self) -> dict:
+        """The observation of the current state, rendered (after steps taken with ``observe=False``)."""
+        return self._obs(self.raw._get_observations(), True)
+
+    def render_images(self) -> np.ndarray:
+        """The cameras at the current state: uint8 (V, 3, H, W), upright (``mirror_images``: flipped
+        left-right too). The same pixels robosuite's camera observables give in the opencv convention."""
+        if not self.cameras:
+            return np.zeros((0, 3, self.image_size, self.image_size), dtype=np.uint8)
+        sim, n = self.raw.sim, self.image_size
+        # MuJoCo's buffer is bottom-up: [::-1] is the opencv convention robosuite applies
+        views = [sim.render(camera_name=c, width=n, height=n, depth=False)[::-1] for c in self.cameras]
+        images = np.stack(views)
+        if self.task.mirror_images:
+            images = images[:, :, ::-1]
+        return np.ascontiguousarray(images.transpose(0, 3, 1, 2), dtype=np.uint8)
+
+    def _obs(self, raw_obs: dict, observe: bool = True) -> dict:
         proprio = np.concatenate([np.asarray(raw_obs[k], dtype=np.float32).reshape(-1) if k is not None
                                   else np.zeros(GRIPPER_FILL, np.float32) for k in self.proprio_keys])
-        if self.cameras:
-            images = np.stack([raw_obs[k] for k in self.image_keys]).transpose(0, 3, 1, 2)
-            images = np.ascontiguousarray(images, dtype=np.uint8)
-        else:
-            images = np.zeros((0, 3, self.image_size, self.image_size), dtype=np.uint8)
-        obs = {"images": images, "proprio": proprio, "raw": raw_obs}
+        obs = {"images": self.render_images() if observe else None, "proprio": proprio, "raw": raw_obs}
         p = self.perturbation
-        if p is not None and hasattr(p, "on_obs"):
+        if observe and p is not None and hasattr(p, "on_obs"):
             obs = p.on_obs(obs, self._pert_rng)
         return obs
 
@@ -264,12 +292,25 @@ def make_env(task: str | TaskSpec, image_size: int = 64, cameras: Sequence[str] 
         raise ValueError("render=True needs at least one camera name")
     robosuite = _robosuite()
     kwargs = robosuite_kwargs(spec, int(image_size), cameras, render, controller)
+    # SimEnv renders the cameras itself, only on the steps that are observed (render_images)
+    live = {**kwargs, "use_camera_obs": False}
     try:
-        raw = robosuite.make(seed=int(seed), **kwargs)
+        if spec.builder is None:
+            raw = robosuite.make(seed=int(seed), **live)
+        else:
+            raw = spec.builder(spec, image_size=int(image_size), cameras=cameras, render=render, seed=int(seed),
+                               controller=controller)
     except Exception as e:
         if render and "camera" in str(e).lower():
             raise ValueError(f"task {spec.name!r}: bad camera list {cameras}: {e}") from e
         raise
+    if render:
+        known = set(raw.sim.model.camera_names)
+        unknown = [c for c in cameras if c not in known]
+        if unknown:
+            raw.close()
+            raise ValueError(f"task {spec.name!r}: bad camera list {cameras}: no camera {unknown} in the scene; "
+                             f"valid: {sorted(known)}")
     env = SimEnv(spec, raw, cameras=cameras, image_size=int(image_size), render=render,
                  perturbation=perturbation, fast_render=fast_render)
     env._env_args = env_args(spec, int(image_size), cameras, render, controller, fast_render, int(seed))

@@ -15,6 +15,9 @@ from typing import Any
 
 # Modules whose import registers tasks. Loaded lazily so that `import uvt.sim.tasks` stays cheap.
 _TASK_MODULES = ("uvt.sim.tasks_single_arm", "uvt.sim.tasks_bimanual")
+# Suites registered on first use by a module that needs an optional install (LIBERO: the `libero` extra).
+LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
+_SUITE_MODULES = {s: "uvt.sim.tasks_libero" for s in LIBERO_SUITES}
 
 SuccessFn = Callable[[Any], bool]  # called with the robosuite env
 
@@ -39,6 +42,14 @@ class TaskSpec:
     success: SuccessFn = robosuite_success
     half_success: SuccessFn | None = None             # None: the task has full success only
     half_success_doc: str = ""                         # the precise definition, for docs and reports
+    # The evaluation protocol beyond the horizon (LIBERO's: 10 no-op steps, then 50 fixed initial states).
+    wait_steps: int = 0                                # no-op steps before the policy acts; not counted or judged
+    noop: tuple[float, ...] | None = None              # the wait action (None: zeros)
+    init_states: Callable[[], Any] | None = None       # () -> (N, S) fixed initial states; trial i uses state i
+    # How the env is built: None is robosuite.make(env_name, ...); else
+    # builder(spec, image_size=, cameras=, render=, seed=, controller=) -> a robosuite env without camera obs.
+    builder: Callable[..., Any] | None = None
+    mirror_images: bool = False                        # flip frames left-right (LIBERO's convention, see docs/libero.md)
 
     def __post_init__(self):
         if len(self.paraphrases) < 3:
@@ -50,8 +61,28 @@ class TaskSpec:
     def instructions(self) -> tuple[str, ...]:
         return (self.instruction, *self.paraphrases)
 
+    def noop_action(self, action_dim: int):
+        import numpy as np
+
+        a = np.zeros(action_dim) if self.noop is None else np.asarray(self.noop, dtype=np.float64)
+        if a.shape != (action_dim,):
+            raise ValueError(f"task {self.name!r}: noop has {a.shape[0]} values, the env takes {action_dim}")
+        return a
+
+    def init_state(self, index: int):
+        """Fixed initial state ``index`` (a flattened MuJoCo state) of a task that has them."""
+        if self.init_states is None:
+            raise ValueError(f"task {self.name!r} has no fixed initial states; its scenes are sampled from seeds")
+        states = self.init_states()
+        if not 0 <= int(index) < len(states):
+            raise IndexError(f"task {self.name!r}: init state {index} requested, it has {len(states)} (0..{len(states) - 1})")
+        return states[int(index)]
+
     def make_expert(self, env, rng):
         """Instantiate the scripted expert for a live env."""
+        if not self.expert:
+            raise ValueError(f"task {self.name!r} ({self.suite}) has no scripted expert: its demos cannot be "
+                             f"collected here (use your own demos: data.demos_dir)")
         module, _, cls = self.expert.partition(":")
         return getattr(importlib.import_module(module), cls)(env, rng)
 
@@ -75,14 +106,37 @@ def _load() -> None:
             importlib.import_module(m)
 
 
+def _load_suite_module(module: str, required: bool) -> bool:
+    """Import a suite module (it registers its tasks). ``required``: an ImportError (the optional
+    install is missing) propagates with its message naming the fix; else it is a quiet False."""
+    try:
+        importlib.import_module(module)
+        return True
+    except ImportError:
+        if required:
+            raise
+        return False
+
+
 def get_task(name: str) -> TaskSpec:
     _load()
     if name not in _REGISTRY:
-        raise KeyError(f"unknown task {name!r}; registered: {sorted(_REGISTRY)}")
+        for module in dict.fromkeys(_SUITE_MODULES.values()):   # a LIBERO task name, once that suite loads
+            _load_suite_module(module, required=False)
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown task {name!r}; registered: {sorted(_REGISTRY)} (and the tasks of the suites "
+                       f"{sorted(_SUITE_MODULES)}, when installed)")
     return _REGISTRY[name]
 
 
+def suite_names() -> list[str]:
+    """Every suite, the ones registered on first use included (nothing is loaded for them here)."""
+    _load()
+    return sorted({spec.suite for spec in _REGISTRY.values()} | set(_SUITE_MODULES))
+
+
 def suites() -> dict[str, list[str]]:
+    """Suite -> task names of the suites registered so far (see ``suite_names`` for all of them)."""
     _load()
     out: dict[str, list[str]] = {}
     for spec in _REGISTRY.values():
@@ -91,12 +145,15 @@ def suites() -> dict[str, list[str]]:
 
 
 def get_suite(name: str) -> list[TaskSpec]:
+    if name in _SUITE_MODULES:
+        _load_suite_module(_SUITE_MODULES[name], required=True)
     s = suites()
     if name not in s:
-        raise KeyError(f"unknown suite {name!r}; valid: {sorted(s)}")
+        raise KeyError(f"unknown suite {name!r}; valid: {suite_names()}")
     return [_REGISTRY[n] for n in s[name]]
 
 
 def all_tasks() -> list[TaskSpec]:
+    """The tasks registered so far (the always-available suites; a LIBERO suite once it is used)."""
     _load()
     return list(_REGISTRY.values())

@@ -30,15 +30,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from uvt.core.protocols import require_policy
 from uvt.sim.env import DEFAULT_CAMERAS
-from uvt.sim.runner import _unstable, batch_obs, expert_rng
-
-VIDEO_CAMERA = "agentview"
-# Dropped object: a free body raised this far above its start height, that ends the episode within
-# DROP_END_M of (or below) the start height, without success (picked up, then let go or lost).
-DROP_LIFT_M = 0.03
-DROP_END_M = 0.01
-
+from uvt.sim.episode import Episode, policy_obs
+from uvt.sim.runner import expert_rng
 
 class Reply(NamedTuple):
     status: str        # ok | error | crash | timeout
@@ -67,79 +62,19 @@ class EpisodeRequest:
     video: bool = False                  # return the agentview frames with the result
     local_policy: Any = None             # "expert" or a picklable factory(env, seed) -> policy ("episode")
     execute_steps: int | None = None     # chunk steps per query of a local policy (None: whole chunk)
+    init_state: int | None = None        # index into the task's fixed initial states (LIBERO's protocol)
 
 
-def fit_actions(actions: np.ndarray, action_dim: int, task: str) -> np.ndarray:
-    """(n, d) actions for an env taking ``action_dim``: wider ones (a policy trained on a padded
-    multi-task dataset) are sliced, narrower ones are an error."""
-    a = np.asarray(actions)
-    if a.ndim != 2 or a.shape[0] < 1:
-        raise ValueError(f"task {task!r}: expected actions (n, d) with n >= 1, got shape {a.shape}")
-    if a.shape[1] < action_dim:
-        raise ValueError(f"task {task!r} takes {action_dim}-d actions but the policy predicts {a.shape[1]}-d ones")
-    return a[:, :action_dim]
-
-
-class _Episode:
-    """Worker-side state of the running episode."""
-
-    def __init__(self, env, req: EpisodeRequest, obs: dict):
-        self.env, self.req = env, req
-        self.steps, self.success, self.half, self.reason, self.done = 0, False, False, "timeout", False
-        m = env.raw.sim.model._model
-        free = [j for j in range(m.njnt) if m.jnt_type[j] == 0]   # mjJNT_FREE
-        self._z_adr = np.array([m.jnt_qposadr[j] + 2 for j in free], dtype=int)
-        self._z0 = self._z()
-        self._zmax = self._z0.copy()
-        cams = list(env.cameras)
-        self._cam = cams.index(VIDEO_CAMERA) if VIDEO_CAMERA in cams else 0
-        self.frames: list[np.ndarray] | None = [] if req.video and cams else None
-        self.obs = obs
-        self._record(obs)
-
-    def _z(self) -> np.ndarray:
-        return np.array(self.env.raw.sim.data.qpos[self._z_adr], dtype=np.float64)
-
-    def _record(self, obs: dict) -> None:
-        if self.frames is not None:
-            self.frames.append(np.ascontiguousarray(obs["images"][self._cam].transpose(1, 2, 0)))
-
-    def dropped(self) -> bool:
-        z = self._z()
-        lifted = self._zmax - self._z0 >= DROP_LIFT_M
-        return bool(np.any(lifted & (z - self._z0 <= DROP_END_M)))
-
-    def execute(self, actions: np.ndarray) -> None:
-        env = self.env
-        for a in fit_actions(actions, env.action_dim, env.task.name):
-            if not np.all(np.isfinite(a)):
-                self.reason, self.done = "nonfinite_action", True
-                return
-            obs, _, _, _ = env.step(a)
-            self.steps += 1
-            self.obs = obs
-            self._record(obs)
-            if _unstable(env.raw.sim):
-                self.reason, self.done = "sim_instability", True
-                return
-            self._zmax = np.maximum(self._zmax, self._z())
-            self.half = self.half or env.check_half_success()
-            if env.check_success():
-                self.success, self.reason, self.done = True, "success", True
-                return
-            if self.steps >= self.req.max_steps:
-                self.reason, self.done = ("dropped_object" if self.dropped() else "timeout"), True
-                return
-
-    def reply(self) -> dict:
-        out = {"steps": self.steps, "done": self.done, "instruction": self.env.instruction}
-        if self.done:
-            out["result"] = {"success": self.success, "half_success": bool(self.half), "steps": self.steps,
-                             "reason": self.reason, "instruction": self.env.instruction}
-            out["frames"] = None if self.frames is None else np.stack(self.frames)
-        else:
-            out["obs"] = {"images": self.obs["images"], "proprio": self.obs["proprio"]}
-        return out
+def _reply(ep: Episode) -> dict:
+    out = {"steps": ep.steps, "done": ep.done, "instruction": ep.instruction}
+    if ep.done:
+        res = ep.result()
+        out["result"] = {"success": res.success, "half_success": res.half_success, "steps": res.steps,
+                         "reason": res.reason, "instruction": res.instruction}
+        out["frames"] = res.frames
+    else:
+        out["obs"] = {"images": ep.obs["images"], "proprio": ep.obs["proprio"]}
+    return out
 
 
 def _local_policy(spec: Any, env, seed: int):
@@ -157,7 +92,7 @@ class WorkerCore:
         self.spec = spec
         self.envs: dict[str, Any] = {}
         self.perturbations: dict[str, Any] = {}
-        self.episode: _Episode | None = None
+        self.episode: Episode | None = None
 
     def env(self, task: str):
         if task not in self.envs:
@@ -187,12 +122,12 @@ class WorkerCore:
             self.env(payload)
             return {"pid": os.getpid()}
         if cmd == "reset":
-            return self.reset(payload).reply()
+            return _reply(self.reset(payload))
         if cmd == "step":
             if self.episode is None or self.episode.done:
                 raise RuntimeError("step without a running episode (send reset first)")
             self.episode.execute(payload)
-            return self.episode.reply()
+            return _reply(self.episode)
         if cmd == "episode":
             return self.run_episode(payload)
         if cmd == "sleep":   # diagnostics and tests of the hang timeout
@@ -200,24 +135,24 @@ class WorkerCore:
             return {}
         raise ValueError(f"unknown worker command {cmd!r}")
 
-    def reset(self, req: EpisodeRequest) -> _Episode:
+    def reset(self, req: EpisodeRequest) -> Episode:
         env = self.env(req.task)
         self._set_perturbation(env, req.perturbation, req.perturbation_cfg)
-        obs = env.reset(seed=int(req.seed))
-        self.episode = _Episode(env, req, obs)
+        init = None if req.init_state is None else env.task.init_state(int(req.init_state))
+        self.episode = Episode(env, max_steps=req.max_steps, seed=int(req.seed), init_state=init, video=req.video)
         return self.episode
 
     def run_episode(self, req: EpisodeRequest) -> dict:
         ep = self.reset(req)
-        policy = _local_policy(req.local_policy, ep.env, int(req.seed))
+        policy = require_policy(_local_policy(req.local_policy, ep.env, int(req.seed)), "local policy")
         policy.reset()
         while not ep.done:
-            chunk = np.asarray(policy.predict_action(batch_obs(ep.obs, ep.env.instruction)))
+            chunk = np.asarray(policy.predict_action(policy_obs(ep.obs, ep.instruction)))
             if chunk.ndim != 3 or chunk.shape[0] != 1:
                 raise ValueError(f"local policy must return (1, k, d) chunks, got {chunk.shape}")
             n = chunk.shape[1] if req.execute_steps is None else min(int(req.execute_steps), chunk.shape[1])
             ep.execute(chunk[0, :n])
-        return ep.reply()
+        return _reply(ep)
 
     def close(self) -> None:
         for env in self.envs.values():

@@ -78,12 +78,16 @@ def _seeded_class(cls: type) -> type:
 
 
 def make_raw_env(task: str | LiberoTask, *, image_size: int = 128, cameras: Sequence[str] = DEFAULT_CAMERAS,
-                 render: bool = True, seed: int = 0, controller: str = "OSC_POSE", suite: str | None = None):
+                 render: bool = True, seed: int = 0, controller: str = "OSC_POSE", suite: str | None = None,
+                 camera_obs: bool | None = None):
     """The robosuite env of a LIBERO task (a name, or an index with ``suite``). See the module docstring.
 
     ``render=False`` builds no renderer and no camera observables (physics only, ~30 ms a step).
-    ``seed`` seeds ``env.rng``, which draws every reset's scene.
+    ``seed`` seeds ``env.rng``, which draws every reset's scene. ``camera_obs=False`` keeps the
+    renderer but no camera observables (``uvt.sim.env.SimEnv`` renders the cameras itself, only on the
+    steps that are observed); None: as ``render``.
     """
+    camera_obs = render if camera_obs is None else bool(camera_obs)
     ensure_libero()
     from uvt.sim.env import _robosuite, controller_config
 
@@ -104,7 +108,7 @@ def make_raw_env(task: str | LiberoTask, *, image_size: int = 128, cameras: Sequ
             controller_configs=controller_config("Panda", controller),
             gripper_types="default",
             initialization_noise=None,   # as LIBERO's ControlEnv
-            use_camera_obs=render,
+            use_camera_obs=camera_obs,
             has_renderer=False,
             has_offscreen_renderer=render,
             render_camera="frontview",

@@ -1,9 +1,11 @@
-"""The stage graph: demos -> lam -> codes -> mvae -> targets -> policy (+ eval) -> report.
+"""The stage graph: demos -> lam -> codes -> mvae -> targets -> policy (+ eval).
 
-Each stage is cached by ``uvt.cache`` (key = its config subtree + upstream keys + code version), so a
-multirun ablation reuses upstream work. ``run(cfg)`` takes the composed config as plain values and
-reads no Hydra globals but the run mode (``uvt.stages.check_launch`` refuses a local multirun with
-DDP); it writes ``<run dir>/metrics.json`` with the final metrics and the keys of the stages it used.
+A ``Stage`` is data: its upstream stages, the config subtree that keys it, a builder and whether it is
+content-cached. Cached stages (``uvt.pipeline.stages``) are built once per key under ``uvt.pipeline.cache``
+and reused by every run that needs them, so a multirun ablation never retrains the LAM or the MVAE. The
+policy (``uvt.pipeline.policy``) is the job itself: uncached, built inside the run directory, resumable
+from its own checkpoints. ``run(cfg)`` takes the composed config as plain values and writes
+``<run dir>/metrics.json`` with the final metrics and the keys of the stages it used.
 """
 
 from __future__ import annotations
@@ -11,69 +13,24 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig
 
-from uvt import stages as S
-from uvt.cache import ArtifactCache, cached_stage, stage_key
-from uvt.fileio import write_text_atomic
+from uvt.core.config import stage_key
+from uvt.core.fileio import write_json_atomic
+from uvt.core.runfiles import METRICS_FILE
+from uvt.pipeline import trainer as T
+from uvt.pipeline.base import STAGE_ORDER, Context, Stage, StageResult
+from uvt.pipeline.cache import ArtifactCache, cached_stage
+from uvt.pipeline.checks import check_paths
+from uvt.pipeline.policy import POLICY_STAGE
+from uvt.pipeline.stages import CACHED_STAGES
 
 log = logging.getLogger(__name__)
 
-STAGE_ORDER = ("demos", "lam", "codes", "mvae", "targets", "policy")
-
-
-@dataclass
-class StageResult:
-    name: str
-    key: str
-    path: Path
-    hit: bool
-    seconds: float
-    metrics: dict = field(default_factory=dict)
-
-
-@dataclass
-class Context:
-    cfg: DictConfig
-    cache: ArtifactCache
-    run_dir: Path
-    results: dict[str, StageResult] = field(default_factory=dict)
-
-    def path_of(self, name: str) -> Path | None:
-        return self.results[name].path if name in self.results else None
-
-    def codes_file(self) -> Path | None:
-        if self.cfg.mvae.get("codes_file"):
-            return Path(self.cfg.mvae.codes_file)
-        p = self.path_of("codes")
-        return p / "codes.npz" if p else None
-
-
-@dataclass(frozen=True)
-class Stage:
-    name: str
-    upstream: tuple[str, ...]
-    config: Callable[[DictConfig], Any]
-    build: Callable[[Context, Path], dict]
-    version: str = "1"
-    resumable: bool = False     # builder writes kill-safe pieces; a killed build continues
-
-
-STAGES: dict[str, Stage] = {
-    "demos": Stage("demos", (), S.demos_config, lambda c, out: S.build_demos(c.cfg, out), resumable=True),
-    "lam": Stage("lam", ("demos",), S.lam_config, lambda c, out: S.build_lam(c.cfg, out, c.path_of("demos"))),
-    "codes": Stage("codes", ("lam",), S.lam_config, lambda c, out: S.build_codes(
-        c.cfg, out, c.path_of("demos"), c.path_of("lam"), c.results["lam"].metrics)),
-    "mvae": Stage("mvae", ("demos", "codes"), S.mvae_config, lambda c, out: S.build_mvae(
-        c.cfg, out, c.path_of("demos"), c.codes_file())),
-    "targets": Stage("targets", ("mvae",), S.mvae_config, lambda c, out: S.build_targets(
-        c.cfg, out, c.path_of("mvae"), c.path_of("demos"), c.codes_file())),
-}
+STAGES: dict[str, Stage] = {s.name: s for s in (*CACHED_STAGES, POLICY_STAGE)}
 
 
 def plan(cfg: DictConfig) -> list[str]:
@@ -91,31 +48,26 @@ def plan(cfg: DictConfig) -> list[str]:
     return [s for s in needed if STAGE_ORDER.index(s) <= cut]
 
 
-def _external_demos(ctx: Context) -> StageResult | None:
-    """A user-supplied demos directory (``data.demos_dir``) stands in for the collection stage."""
-    d = ctx.cfg.data.get("demos_dir") if "data" in ctx.cfg else None
-    if not d:
-        return None
-    return StageResult("demos", S.external_demos_key(d), Path(d), True, 0.0, {"external": str(d)})
-
-
 def run_stage(ctx: Context, stage: Stage) -> StageResult:
-    if stage.name == "demos" and (ext := _external_demos(ctx)) is not None:
-        return ext
+    if stage.provided is not None and (given := stage.provided(ctx)) is not None:
+        return given
     upstream = {u: ctx.results[u].key for u in stage.upstream if u in ctx.results}
     key = stage_key(stage.name, stage.config(ctx.cfg), upstream, stage.version)
     t0 = time.time()
+    if not stage.cached:
+        metrics = stage.build(ctx, ctx.run_dir, key)
+        return StageResult(stage.name, key, ctx.run_dir / stage.artifact, False, time.time() - t0, metrics)
     built: dict = {}
 
     def build(tmp: Path):
-        built.update(stage.build(ctx, tmp) or {})
+        built.update(stage.build(ctx, tmp, key) or {})
         (tmp / "stage_metrics.json").write_text(json.dumps(built, indent=2, default=float))
 
     force = stage.name in set(ctx.cfg.get("force") or [])
     art, hit = cached_stage(ctx.cache, stage.name, key, build, meta={"upstream": upstream}, force=force,
                             resumable=stage.resumable)
     metrics = built if not hit else json.loads((art.path / "stage_metrics.json").read_text())
-    return StageResult(stage.name, key, art.path, hit, time.time() - t0, metrics)
+    return StageResult(stage.name, key, art.path / stage.artifact, hit, time.time() - t0, metrics)
 
 
 def print_stage_table(results: list[StageResult]) -> None:
@@ -155,7 +107,8 @@ def quiet_lightning() -> None:
 def run(cfg: DictConfig) -> dict:
     """Run every stage up to ``cfg.run_until``; return (and write) the run's metrics."""
     quiet_lightning()
-    cfg = S.rank_config(cfg)  # DDP/multirun checks; DDP ranks > 0 take upstream stages from the cache
+    cfg = T.rank_config(cfg)  # DDP/multirun checks; DDP ranks > 0 take upstream stages from the cache
+    check_paths(cfg)          # every path the config names exists, before any stage starts
     if cfg.get("num_threads"):
         import torch
 
@@ -168,12 +121,7 @@ def run(cfg: DictConfig) -> dict:
         log.info("removed %d partial artifact(s) left by a killed run", removed)
     ctx = Context(cfg, cache, run_dir)
     for name in plan(cfg):
-        if name == "policy":
-            from uvt.policy_stage import run_policy
-
-            res = run_policy(ctx)
-        else:
-            res = run_stage(ctx, STAGES[name])
+        res = run_stage(ctx, STAGES[name])
         ctx.results[name] = res
         log.info("stage %-8s %s %s (%.1fs)", name, res.key, "cache hit" if res.hit else "computed", res.seconds)
     results = list(ctx.results.values())
@@ -184,13 +132,18 @@ def run(cfg: DictConfig) -> dict:
                    for r in results},
         "metrics": {f"{r.name}/{k}": v for r in results for k, v in r.metrics.items()},
     }
-    if not S.is_global_zero():  # DDP ranks > 0 ran the same stages: rank 0 alone prints and writes
+    if not T.is_global_zero():  # DDP ranks > 0 ran the same stages: rank 0 alone prints and writes
         return summary
     print_stage_table(results)
     table = summary["metrics"].get("policy/eval_table")
     if table and Path(table).is_file():
         print(f"\nevaluation ({table}):\n" + Path(table).read_text())
     print(f"outputs: {run_dir}")
-    write_text_atomic(run_dir / "metrics.json", json.dumps(summary, indent=2, default=float))
-    log.info("metrics: %s", run_dir / "metrics.json")
+    write_json_atomic(run_dir / METRICS_FILE, _floats(summary))
+    log.info("metrics: %s", run_dir / METRICS_FILE)
     return summary
+
+
+def _floats(obj: Any) -> Any:
+    """JSON-able values with numpy / torch scalars as floats (metrics.json was written with default=float)."""
+    return json.loads(json.dumps(obj, default=float))

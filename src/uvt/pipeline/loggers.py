@@ -5,7 +5,7 @@ and what a resumed run continues. See docs/logging.md.
 
     lcfg = logger_config(cfg)
     setup = policy_loggers(cfg, run_dir, lcfg, resuming=ckpt_path is not None, meta=run_meta(...))
-    bar = progress_bar(lcfg, max_steps)                       # when trainer.enable_progress_bar
+    bar = uvt.core.progress.progress_bar(lcfg, max_steps)     # when trainer.enable_progress_bar
     trainer = L.Trainer(..., logger=setup.loggers, callbacks=[..., *setup.callbacks, bar])
     try:
         trainer.fit(...)
@@ -24,8 +24,6 @@ import os
 import secrets
 import string
 import subprocess
-import sys
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,12 +31,13 @@ from typing import Any
 
 import lightning as L
 from lightning.fabric.loggers.logger import rank_zero_experiment
-from lightning.pytorch.callbacks.progress import ProgressBar, RichProgressBar, TQDMProgressBar
 from lightning.pytorch.loggers import CSVLogger, Logger, WandbLogger
 from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 from lightning.pytorch.utilities import rank_zero_only
 
-from uvt.fileio import write_text_atomic
+from uvt.core.config import to_plain
+from uvt.core.fileio import atomic_path, write_text_atomic
+from uvt.core.progress import PROGRESS_MODES
 
 log = logging.getLogger(__name__)
 
@@ -52,17 +51,14 @@ DEFAULTS: dict[str, Any] = {
     "progress_every_n_steps": None,
     "wandb": None,
 }
-PROGRESS_MODES = ("auto", "rich", "tqdm", "log")
 WANDB_ID_FILE = "wandb_run_id"      # in the run directory
 CSV_ROWS_KEY = "uvt_csv_rows"       # checkpoint entry: rows of logs/metrics.csv written when it was saved
 
 
 def logger_config(cfg: Mapping) -> dict:
     """The ``logger`` node of the config over the defaults, validated."""
-    from uvt.stages import plain
-
     node = cfg.get("logger") if hasattr(cfg, "get") else None
-    out = {**DEFAULTS, **(plain(node) if node is not None else {})}
+    out = {**DEFAULTS, **(to_plain(node) if node is not None else {})}
     unknown = set(out) - set(DEFAULTS)
     if unknown:
         raise ValueError(f"logger: unknown key(s) {sorted(unknown)}; valid: {sorted(DEFAULTS)}")
@@ -141,12 +137,10 @@ class _Writer(ExperimentWriter):
         # that would lose the whole log. Write a sibling and rename it over the file instead.
         with open(self.metrics_file_path, newline="") as f:
             rows = list(csv.DictReader(f))
-        tmp = f"{self.metrics_file_path}.tmp"
-        with open(tmp, "w", newline="") as f:
+        with atomic_path(self.metrics_file_path) as tmp, open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fieldnames)
             writer.writeheader()
             writer.writerows(rows)
-        os.replace(tmp, self.metrics_file_path)
 
     def save(self) -> None:
         n = len(self.metrics)
@@ -214,12 +208,10 @@ class ResumableCSVLogger(CSVLogger):
         if len(keep) != len(data):
             log.info("resume: dropping %d row(s) of %s logged after the checkpoint", len(data) - len(keep),
                      self.metrics_file)
-        tmp = self.metrics_file.with_suffix(".csv.tmp")
-        with open(tmp, "w", newline="") as f:
+        with atomic_path(self.metrics_file) as tmp, open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()
             writer.writerows(keep)
-        os.replace(tmp, self.metrics_file)
         w.metrics_keys = sorted(fields)
         w.rows_on_disk = len(keep)
 
@@ -271,14 +263,12 @@ def wandb_run_id(run_dir: Path, resuming: bool) -> str:
 
 
 def build_wandb_logger(cfg: Mapping, run_dir: Path, wcfg: Mapping, *, resuming: bool, meta: Mapping) -> WandbLogger:
-    from uvt.stages import plain
-
     if importlib.util.find_spec("wandb") is None:
         raise ImportError("logger=wandb needs the wandb package (pip install wandb), or use logger=csv")
     auto_name, auto_group = run_identity(str(cfg.run_name), run_dir, wcfg.get("sweep_dir"))
     run_id = wandb_run_id(run_dir, resuming)
     mode = wandb_mode(wcfg.get("mode"))
-    config = {**plain(cfg), "uvt": dict(meta)}
+    config = {**to_plain(cfg), "uvt": dict(meta)}
     logger = WandbLogger(name=wcfg.get("name") or auto_name, save_dir=str(run_dir), id=run_id,
                          project=wcfg.get("project") or "uvt", entity=wcfg.get("entity"),
                          group=wcfg.get("group") or auto_group, tags=list(wcfg.get("tags") or []),
@@ -340,115 +330,3 @@ def policy_loggers(cfg: Mapping, run_dir: Path, lcfg: Mapping, *, resuming: bool
     if lcfg["lr_monitor"]:
         callbacks.append(L.pytorch.callbacks.LearningRateMonitor(logging_interval="step"))
     return PolicyLogging(loggers, callbacks)
-
-
-# --- progress ------------------------------------------------------------------------------------
-
-def stdout_is_terminal() -> bool:
-    """Whether rich would animate on stdout (a real, non-dumb terminal; rich's ``TTY_COMPATIBLE`` /
-    ``TTY_INTERACTIVE`` variables override the detection)."""
-    from rich.console import Console
-
-    c = Console(file=sys.stdout)
-    return bool(c.is_terminal and not c.is_dumb_terminal)
-
-
-class StepRichProgressBar(RichProgressBar):
-    """Lightning's rich bar for a step-budgeted run: shows ``step n/max_steps`` and no ``Epoch e/-2``."""
-
-    def _get_train_description(self, current_epoch: int) -> str:
-        d = f"Epoch {current_epoch}"
-        if self.trainer.max_epochs is not None and self.trainer.max_epochs > 0:
-            d += f"/{self.trainer.max_epochs - 1}"
-        if len(self.validation_description) > len(d):
-            d = f"{d:{len(self.validation_description)}}"
-        return d
-
-    def get_metrics(self, trainer, pl_module) -> dict:
-        items = super().get_metrics(trainer, pl_module)
-        items.pop("v_num", None)
-        if trainer.max_steps and trainer.max_steps > 0:
-            items = {"step": f"{trainer.global_step}/{trainer.max_steps}", **items}
-        return items
-
-
-class LogLineProgress(ProgressBar):
-    """Progress as log lines (through ``logging``, so also into Hydra's ``<run dir>/train.log``):
-    one line every ``every_n_steps`` optimiser steps, one per validation, one at the end. For
-    output that is not a terminal (CI, ``nohup``, a pipe), where rich's live bar prints nothing
-    until training ends and tqdm appends a carriage-return update per step."""
-
-    def __init__(self, every_n_steps: int):
-        super().__init__()
-        if every_n_steps < 1:
-            raise ValueError(f"every_n_steps must be >= 1, got {every_n_steps}")
-        self.every_n_steps = int(every_n_steps)
-        self._enabled = True
-        self._t0 = 0.0
-        self._step0 = 0
-        self._last = -1
-
-    def disable(self) -> None:
-        self._enabled = False
-
-    def enable(self) -> None:
-        self._enabled = True
-
-    @property
-    def is_enabled(self) -> bool:
-        return self._enabled
-
-    def _line(self, trainer, pl_module, prefix: str) -> str:
-        step, total = trainer.global_step, trainer.max_steps
-        done = step - self._step0
-        dt = max(time.time() - self._t0, 1e-9)
-        rate = done / dt
-        parts = [f"{prefix} step {step}" + (f"/{total}" if total and total > 0 else ""),
-                 f"epoch {trainer.current_epoch}"]
-        if done > 0:
-            parts.append(f"{rate:.2f} it/s")
-            if total and total > 0 and step < total:
-                eta = (total - step) / rate
-                parts.append(f"eta {int(eta // 3600)}:{int(eta % 3600 // 60):02d}:{int(eta % 60):02d}")
-        metrics = {k: v for k, v in self.get_metrics(trainer, pl_module).items() if k != "v_num"}
-        if metrics:
-            parts.append(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                                  for k, v in sorted(metrics.items())))
-        return " | ".join(parts)
-
-    def on_train_start(self, trainer, pl_module) -> None:
-        self._t0, self._step0, self._last = time.time(), trainer.global_step, trainer.global_step
-        if self._enabled:
-            log.info("training: step %d of %s", trainer.global_step, trainer.max_steps)
-
-    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
-        step = trainer.global_step
-        if self._enabled and step != self._last and step % self.every_n_steps == 0:
-            self._last = step
-            log.info(self._line(trainer, pl_module, "train"))
-
-    def on_validation_end(self, trainer, pl_module) -> None:
-        if self._enabled and not trainer.sanity_checking:
-            val = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")}
-            log.info("validation at step %d: %s", trainer.global_step,
-                     " ".join(f"{k}={v:.4g}" for k, v in sorted(val.items())))
-
-    def on_train_end(self, trainer, pl_module) -> None:
-        if self._enabled:
-            log.info(self._line(trainer, pl_module, "done:"))
-
-
-def progress_bar(lcfg: Mapping, max_steps: int, terminal: bool | None = None) -> ProgressBar:
-    """The policy's progress display for ``logger.progress``: ``rich`` (Lightning's rich bar),
-    ``tqdm``, ``log`` (log lines), or ``auto``: rich on a terminal, log lines otherwise."""
-    mode = lcfg.get("progress", "auto")
-    if mode not in PROGRESS_MODES:
-        raise ValueError(f"logger.progress={mode!r}; valid: {' | '.join(PROGRESS_MODES)}")
-    if mode == "auto":
-        mode = "rich" if (stdout_is_terminal() if terminal is None else terminal) else "log"
-    if mode == "rich":
-        return StepRichProgressBar()
-    if mode == "tqdm":
-        return TQDMProgressBar()
-    every = lcfg.get("progress_every_n_steps") or max(1, int(max_steps) // 20)
-    return LogLineProgress(int(every))

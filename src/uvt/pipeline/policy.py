@@ -11,23 +11,26 @@ from __future__ import annotations
 import json
 import logging
 import shutil
-import time
 
 import lightning as L
 from omegaconf import DictConfig
 
-from uvt import loggers as LG
-from uvt import stages as S
-from uvt.cache import stage_key
+from uvt.core.config import to_plain
+from uvt.core.progress import progress_bar
+from uvt.core.runfiles import CHECKPOINTS_DIR, FINAL_POLICY, LAST_CKPT
+from uvt.pipeline import loggers as LG
+from uvt.pipeline import trainer as T
+from uvt.pipeline.base import STAGE_ORDER, Stage
+from uvt.pipeline.stages import datamodule
 
 log = logging.getLogger(__name__)
 
-FINAL = "policy.ckpt"
+FINAL = FINAL_POLICY
 
 
 def policy_config(cfg: DictConfig) -> dict:
     keys = ("backbone", "head", "target", "policy", "seed")
-    return {k: S.plain(cfg[k]) for k in keys if k in cfg}
+    return {k: to_plain(cfg[k]) for k in keys if k in cfg}
 
 
 def build_module(cfg: DictConfig, dm, ctx):
@@ -48,7 +51,7 @@ def build_module(cfg: DictConfig, dm, ctx):
                         proprio_dim=dm.proprio_dim, num_views=len(cfg.data.cameras),
                         image_size=int(cfg.data.image_size), instructions=instructions,
                         mvae_artifact=mvae_artifact, lam_meta=lam_meta,
-                        optim_cfg=S.plain(cfg.policy.get("optim")) or None, seed=int(cfg.seed))
+                        optim_cfg=to_plain(cfg.policy.get("optim")) or None, seed=int(cfg.seed))
 
 
 def policy_datamodule(cfg: DictConfig, ctx):
@@ -57,16 +60,14 @@ def policy_datamodule(cfg: DictConfig, ctx):
         kw["codes_file"] = ctx.codes_file()
     if cfg.target.name == "uvt":
         kw["targets_file"] = ctx.path_of("targets") / "targets.npz"
-    return S.datamodule(cfg, ctx.path_of("demos"), **kw)
+    return datamodule(cfg, ctx.path_of("demos"), **kw)
 
 
-def run_policy(ctx):
-    from uvt.pipeline import StageResult
-
-    cfg, run_dir = ctx.cfg, ctx.run_dir
-    key = stage_key("policy", policy_config(cfg), {n: r.key for n, r in ctx.results.items()}, "1")
-    ckpt_dir = run_dir / "checkpoints"
-    last = ckpt_dir / "last.ckpt"
+def train_policy(ctx, run_dir, key: str) -> dict:
+    """Train (or resume) the policy of ``ctx.cfg`` in ``run_dir``; its metrics (eval history included)."""
+    cfg = ctx.cfg
+    ckpt_dir = run_dir / CHECKPOINTS_DIR
+    last = ckpt_dir / LAST_CKPT
     resume = cfg.get("resume", "auto")
     if resume not in ("auto", True, False):
         raise ValueError(f"resume={resume!r}; valid: auto | true | false")
@@ -76,7 +77,7 @@ def run_policy(ctx):
         raise ValueError(f"resume=true but {ckpt_dir} belongs to another policy config (key "
                          f"{key_file.read_text().strip()} != {key}); use another run_name or resume=auto")
     # Under DDP only rank 0 clears and claims the checkpoint dir: other ranks read the same files.
-    if S.is_global_zero():
+    if T.is_global_zero():
         if (resume is False or stale) and ckpt_dir.exists():
             if stale:
                 log.warning("%s holds checkpoints of another config: starting the policy over", ckpt_dir)
@@ -87,7 +88,6 @@ def run_policy(ctx):
     if resume is True and ckpt_path is None:
         raise FileNotFoundError(f"resume=true but there is no {last}; run without resume to start fresh")
 
-    t0 = time.time()
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     dm = policy_datamodule(cfg, ctx)
     module = build_module(cfg, dm, ctx)
@@ -96,18 +96,18 @@ def run_policy(ctx):
                                                      every_n_train_steps=int(p.ckpt_every))
     from uvt.eval.callback import RolloutEvalCallback
 
-    rollout = RolloutEvalCallback.from_config(S.plain(cfg.get("eval")), output_dir=run_dir / "eval")
+    rollout = RolloutEvalCallback.from_config(to_plain(cfg.get("eval")), output_dir=run_dir / "eval")
     extra = [rollout] if rollout else []
     if p.get("ema_decay"):
         # Lightning's EMA of the weights; use_buffers=False keeps the normalisation statistics exact.
         extra.append(L.pytorch.callbacks.EMAWeightAveraging(decay=float(p.ema_decay), use_buffers=False))
-    kw = S.trainer_kwargs(cfg)
+    kw = T.trainer_kwargs(cfg)
     # Logging (uvt.loggers, docs/logging.md): CSV in <run dir>/logs always, wandb with logger=wandb;
     # a resumed run continues both. The progress display replaces Lightning's default bar.
     lcfg = LG.logger_config(cfg)
     kw.setdefault("log_every_n_steps", int(lcfg["log_every_n_steps"]))
     if kw.get("enable_progress_bar", True):
-        extra.append(LG.progress_bar(lcfg, int(p.max_steps)))
+        extra.append(progress_bar(lcfg, int(p.max_steps)))
     logging_ = LG.policy_loggers(cfg, run_dir, lcfg, resuming=ckpt_path is not None, meta=LG.run_meta(ctx, key))
     ok = False
     metrics: dict = {}
@@ -129,4 +129,7 @@ def run_policy(ctx):
         ok = True
     finally:
         logging_.finish(metrics, ok=ok)
-    return StageResult("policy", key, run_dir / FINAL, False, time.time() - t0, metrics)
+    return metrics
+
+
+POLICY_STAGE = Stage("policy", STAGE_ORDER[:-1], policy_config, train_policy, cached=False, artifact=FINAL)

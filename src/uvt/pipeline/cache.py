@@ -9,7 +9,6 @@ run would take for a finished artifact. ``meta.json`` inside records what made i
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import logging
 import os
@@ -23,39 +22,11 @@ from typing import Any
 
 from filelock import FileLock, Timeout
 
+from uvt.core.config import to_plain
+
 log = logging.getLogger(__name__)
 
 META = "meta.json"
-
-
-def _plain(obj: Any) -> Any:
-    """Turn an OmegaConf node / mapping / sequence into plain, JSON-stable values."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(obj, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(obj, resolve=True)
-    except ImportError:  # pragma: no cover - omegaconf is a hard dependency
-        pass
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
-def stage_key(stage: str, config: Any, upstream: Mapping[str, str] | None = None, version: str = "1") -> str:
-    """Hash of a stage's config subtree, its upstream keys and its code version (16 hex chars)."""
-    payload = {
-        "stage": stage,
-        "config": _plain(config),
-        "upstream": dict(sorted((upstream or {}).items())),
-        "version": str(version),
-    }
-    blob = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -110,7 +81,7 @@ class ArtifactCache:
         try:
             yield tmp
             info = {"stage": stage, "key": key, "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                    "build_seconds": round(time.time() - t0, 3), **_plain(dict(meta or {}))}
+                    "build_seconds": round(time.time() - t0, 3), **to_plain(dict(meta or {}))}
             (tmp / META).write_text(json.dumps(info, indent=2, default=str))
             if final.exists():  # another process finished the same key first: keep theirs
                 shutil.rmtree(tmp, ignore_errors=True)

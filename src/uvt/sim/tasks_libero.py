@@ -1,0 +1,85 @@
+"""LIBERO's suites as uvt tasks: libero_spatial, libero_object, libero_goal, libero_10 and libero_90.
+
+Registered on first use of a LIBERO suite or task name (``uvt.sim.tasks``), since it needs the
+``libero`` extra. Each task is a ``TaskSpec`` whose env is LIBERO's BDDL scene (``uvt.sim.libero.env``)
+and whose protocol is the one published LIBERO numbers use (VLA-Adapter's and openpi's scripts): the
+benchmark's 50 fixed initial states (trial i starts from state i), 10 no-op steps before the policy
+acts, the suite's step limit, success = the BDDL goal predicates. docs/libero.md.
+
+The instruction is the benchmark's ``Task.language`` (what those scripts give the policy); the BDDL
+``:language`` (what LIBERO's demo files store; it differs in libero_spatial and five libero_goal tasks)
+is the first paraphrase, so a policy trained on LIBERO's own files knows its words too. Frames follow
+the convention of LIBERO's community data and of the ``libero`` key map: rotated 180 degrees from
+MuJoCo's buffer, i.e. our upright frame mirrored left-right (``mirror_images``).
+"""
+
+from __future__ import annotations
+
+import functools
+
+from uvt.sim.tasks import LIBERO_SUITES, TaskSpec, register_task
+
+EXPERTS = "uvt.sim.libero.experts"
+
+
+def _import_libero():
+    try:
+        from uvt.sim.libero import assets, suites
+    except ImportError as e:   # the libero extra is not installed
+        raise ImportError(f"the LIBERO suites need the libero extra: pip install -e '.[libero]' ({e})") from e
+    try:
+        assets.ensure_libero()
+    except assets.LiberoSetupError as e:
+        raise ImportError(str(e)) from e
+    return suites
+
+
+def build_raw_env(spec: TaskSpec, *, image_size: int, cameras, render: bool, seed: int, controller: str):
+    """``TaskSpec.builder`` of a LIBERO task: its BDDL scene, the cameras rendered by SimEnv itself."""
+    from uvt.sim.libero.env import make_raw_env
+
+    return make_raw_env(spec.name, image_size=image_size, cameras=cameras, render=render, seed=seed,
+                        controller=controller, camera_obs=False)
+
+
+def _success(raw_env) -> bool:
+    from uvt.sim.libero.env import check_success
+
+    return check_success(raw_env)
+
+
+def _paraphrases(language: str, bddl: str) -> tuple[str, ...]:
+    lang, own = language.strip(), bddl.strip()
+    first = own if own.lower() != lang.lower() else f"{lang} carefully"
+    return (first, f"go ahead and {lang}", f"your task: {lang}")
+
+
+def _expert(name: str) -> str:
+    try:
+        from uvt.sim.libero.experts import EXPERTS as REGISTRY
+    except ImportError:
+        return ""
+    cls = REGISTRY.get(name)
+    if cls is None:
+        return ""
+    return cls if isinstance(cls, str) else f"{cls.__module__}:{cls.__qualname__}"
+
+
+def register_suites() -> list[TaskSpec]:
+    suites = _import_libero()
+    out = []
+    for suite in LIBERO_SUITES:
+        for t in suites.suite_tasks(suite):
+            out.append(register_task(TaskSpec(
+                name=t.name, suite=suite, env_name=t.problem_name, robots=("Panda",),
+                instruction=t.benchmark_language.strip(),
+                paraphrases=_paraphrases(t.benchmark_language, t.instruction),
+                horizon=t.max_steps, expert=_expert(t.name), action_dim=7,
+                env_kwargs={"bddl_file_name": f"{suite}/{t.name}.bddl"},   # where LIBERO keeps it (relative)
+                success=_success, wait_steps=suites.NUM_WAIT_STEPS, noop=tuple(float(x) for x in suites.WAIT_ACTION),
+                init_states=functools.partial(suites.init_states, suite, t.name),
+                builder=build_raw_env, mirror_images=True)))
+    return out
+
+
+register_suites()
