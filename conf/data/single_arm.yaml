@@ -1,6 +1,7 @@
 # Demo data of the single-arm suite: collection (uvt.sim) and training samples (uvt.data.DemoDataModule).
 suite: single_arm
-demos_dir: null             # a directory of your own HDF5 demos: replaces collection (docs/data.md)
+format: hdf5                # hdf5 (robomimic layout) | lerobot (a LeRobot v3 dataset as demos_dir)
+demos_dir: null             # your own demos (a dir of HDF5 files, or a LeRobot dataset root): replaces collection (docs/data.md)
 tasks: null                 # null = every task of the suite; or a list of task names
 demos_per_task: 50          # successful demos collected per task
 image_size: 64              # H = W of the recorded camera frames
@@ -13,3 +14,4 @@ train_fraction: 0.9         # demos per file in /mask/train (the rest in /mask/v
 batch_size: 32
 num_workers: 0              # DataLoader workers (samples are in memory; 0 is fast on CPU)
 key_map: null               # null = robomimic names; "libero" or a dict (see docs/data.md)
+feature_map: null           # format=lerobot: null = observation.images.<camera>, observation.state, action; or a dict (docs/data.md#lerobot)

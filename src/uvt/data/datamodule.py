@@ -14,7 +14,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from uvt.data.artifacts import load_codes, load_targets
-from uvt.data.dataset import ChunkDataset, DemoSet, load_demos, norm_stats
+from uvt.data.dataset import FORMATS, ChunkDataset, DemoSet, load_demos, norm_stats
 from uvt.data.keymap import make_key_map
 
 log = logging.getLogger(__name__)
@@ -42,7 +42,8 @@ class SeededSampler(Sampler):
 
 
 class DemoDataModule(L.LightningDataModule):
-    """``data_dir``: a directory of ``<Task>.hdf5`` files or a list of files.
+    """``data_dir``: a directory of ``<Task>.hdf5`` files or a list of files; with ``format='lerobot'``
+    the root of a LeRobot dataset, read through ``feature_map`` (docs/data.md#lerobot).
 
     After ``setup()``: ``tasks`` (task_id -> name), ``instructions``, ``norm_stats`` (plain dict,
     q01/q99 of actions and proprio over all demos), ``action_dim``, ``proprio_dim``,
@@ -56,7 +57,7 @@ class DemoDataModule(L.LightningDataModule):
                  paraphrases: Mapping[str, Sequence[str]] | None = None, seed: int = 0,
                  load_images: bool = True, train_fraction: float = 0.9,
                  expect_tokens: int | None = None, expect_codebook: int | None = None,
-                 cache_stats: bool = True):
+                 cache_stats: bool = True, format: str = "hdf5", feature_map: Any = None):
         super().__init__()
         if chunk < 1 or frame_gap < 1 or batch_size < 1 or num_workers < 0:
             raise ValueError(f"DemoDataModule: chunk={chunk}, frame_gap={frame_gap}, batch_size={batch_size} "
@@ -64,7 +65,25 @@ class DemoDataModule(L.LightningDataModule):
         self.data_dir = data_dir
         self.chunk, self.frame_gap = chunk, frame_gap
         self.batch_size, self.num_workers = batch_size, num_workers
+        if format not in FORMATS:
+            raise ValueError(f"data.format={format!r}; valid: {list(FORMATS)}")
+        if format == "lerobot" and key_map is not None:
+            raise ValueError("data.key_map names HDF5 keys; a LeRobot dataset (data.format=lerobot) is read "
+                             "through data.feature_map")
+        if format == "hdf5" and feature_map is not None:
+            raise ValueError("data.feature_map names LeRobot features; set data.format=lerobot, or use "
+                             "data.key_map for HDF5 files")
+        self.format = format
         self.key_map = make_key_map(key_map, cameras)
+        self.feature_map = None
+        if format == "lerobot":  # checked now, so a bad map fails before any stage starts
+            from uvt.data.lerobot import make_feature_map
+
+            self.feature_map = make_feature_map(feature_map, cameras)
+            if cameras is not None and len(cameras) != len(self.feature_map.cameras):
+                raise ValueError(f"data.feature_map.cameras names {len(self.feature_map.cameras)} features "
+                                 f"{list(self.feature_map.cameras)} but data.cameras has {len(cameras)} "
+                                 f"{list(cameras)}; the policy takes one view per data.cameras entry")
         self.task_filter = list(tasks) if tasks is not None else None
         self.codes_file, self.targets_file = codes_file, targets_file
         self.paraphrases = {k: list(v) for k, v in (paraphrases or {}).items()}
@@ -81,7 +100,7 @@ class DemoDataModule(L.LightningDataModule):
         """From a ``conf/data/*.yaml`` node (plain mapping); ``kwargs`` (codes_file, targets_file,
         paraphrases, load_images, ...) override it."""
         keys = ("chunk", "frame_gap", "batch_size", "num_workers", "key_map", "cameras", "tasks",
-                "seed", "train_fraction")
+                "seed", "train_fraction", "format", "feature_map")
         args = {k: cfg[k] for k in keys if k in cfg}
         return cls(data_dir, **{**args, **kwargs})
 
@@ -90,7 +109,8 @@ class DemoDataModule(L.LightningDataModule):
         if self.demo_set is not None:  # loaded once; Lightning calls setup per stage
             return
         ds = load_demos(self.data_dir, self.key_map, tasks=self.task_filter, load_images=self.load_images,
-                        train_fraction=self.train_fraction, split_seed=self.seed)
+                        train_fraction=self.train_fraction, split_seed=self.seed, format=self.format,
+                        feature_map=self.feature_map)
         unknown = sorted(set(self.paraphrases) - set(ds.tasks))
         if unknown:
             raise ValueError(f"paraphrases given for unknown task(s) {unknown}; tasks: {ds.tasks}")
@@ -101,7 +121,8 @@ class DemoDataModule(L.LightningDataModule):
         self.train_dataset = ChunkDataset(ds.splits["train"], ds.instructions,
                                           paraphrases=[self.paraphrases.get(t, []) for t in ds.tasks], **common)
         self.val_dataset = ChunkDataset(ds.splits["valid"], ds.instructions, **common)  # no augmentation
-        self.norm_stats = norm_stats(ds, self.key_map, cache=self.cache_stats)
+        # the stats cache lives next to HDF5 files; a LeRobot dataset's root is never written to
+        self.norm_stats = norm_stats(ds, self.key_map, cache=self.cache_stats and self.format == "hdf5")
         self.demo_set = ds
 
     def _loader(self, dataset: ChunkDataset, shuffle: bool) -> DataLoader:

@@ -92,12 +92,24 @@ def find_demo_files(source: str | os.PathLike | Sequence[str | os.PathLike]) -> 
     return files
 
 
+FORMATS = ("hdf5", "lerobot")
+
+
 def load_demos(source, key_map: KeyMap | str | Mapping | None = None, *, tasks: Sequence[str] | None = None,
-               load_images: bool = True, train_fraction: float = 0.9, split_seed: int = 0) -> DemoSet:
+               load_images: bool = True, train_fraction: float = 0.9, split_seed: int = 0,
+               format: str = "hdf5", feature_map: Any = None) -> DemoSet:
     """Read every demo of the task files into memory. Files without /mask are split with
     ``split_demos(train_fraction, split_seed)``. Proprio dims must agree across files; action dims
     may differ (e.g. 14-d and 12-d bimanual tasks): samples are padded to the largest, see
-    ``action_chunks``."""
+    ``action_chunks``. ``format='lerobot'``: ``source`` is a LeRobot dataset root read through
+    ``feature_map`` (``uvt.data.lerobot.load_lerobot_demos``); ``key_map`` does not apply."""
+    if format not in FORMATS:
+        raise ValueError(f"data format {format!r}; valid: {list(FORMATS)}")
+    if format == "lerobot":
+        from uvt.data.lerobot import load_lerobot_demos
+
+        return load_lerobot_demos(source, feature_map, tasks=tasks, load_images=load_images,
+                                  train_fraction=train_fraction, split_seed=split_seed)
     km = make_key_map(key_map)
     files = find_demo_files(source)
     opened = [DemoFile(p, km) for p in files]
