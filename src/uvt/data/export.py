@@ -203,6 +203,18 @@ def _write(api, files: list[DemoFile], part: Path, repo_id: str, fps: int, use_v
     features[ACTION] = {"dtype": "float32", "shape": (d,), "names": None}
     ds = api.LeRobotDataset.create(repo_id, fps=fps, features=features, root=part,
                                    robot_type=_robot_type(first.env_args), use_videos=use_videos, vcodec=vcodec)
+    try:
+        return _write_episodes(api, ds, files, part, repo_id, cams, d)
+    except BaseException:
+        # LeRobot buffers episode metadata and flushes it when the objects are collected, which would
+        # re-create the .part directory after export_lerobot has removed it: drop the buffer first
+        ds.meta.metadata_buffer.clear()
+        ds.meta._close_writer()
+        ds._close_writer()
+        raise
+
+
+def _write_episodes(api, ds, files: list[DemoFile], part: Path, repo_id: str, cams: list[str], d: int) -> ExportSummary:
     episodes: list[dict[str, Any]] = []
     per_task: dict[str, int] = {}
     frames = 0

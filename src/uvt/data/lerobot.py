@@ -468,7 +468,7 @@ def load_lerobot_demos(root: str | os.PathLike, feature_map: Any = None, *, came
     subset = None if len(chosen) == len(episodes) else chosen
     lds = api.LeRobotDataset(_repo_id(root), root=root, episodes=subset, download_videos=False)
     image_cams = [c for c, k in spec["camera_dtype"].items() if k == "image" and load_images]
-    cols = ["episode_index", "frame_index", "timestamp", fm.actions, *fm.state, *image_cams]
+    cols = list(dict.fromkeys(["episode_index", "frame_index", "timestamp", fm.actions, *fm.state, *image_cams]))
     frame_table = lds.hf_dataset.select_columns(cols).with_format("numpy")[:]
     ep_col = np.asarray(frame_table["episode_index"])
     order = np.lexsort((np.asarray(frame_table["frame_index"]), ep_col))
