@@ -9,9 +9,10 @@ SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
 if command -v apt-get >/dev/null; then
   # libegl1 / libosmesa6: MuJoCo offscreen rendering (MUJOCO_GL=egl or osmesa) without a display.
+  # ffmpeg: FFmpeg's shared libraries, which torchcodec (LeRobot's frame decoder) loads.
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends \
-    libegl1 libosmesa6 libgl1 libglfw3 >/dev/null
+    libegl1 libosmesa6 libgl1 libglfw3 ffmpeg >/dev/null
 fi
 
 PIP="python -m pip"
@@ -22,6 +23,8 @@ if [ "${UVT_TORCH:-cpu}" = cpu ] && ! python -c "import torch" 2>/dev/null; then
     || $PIP install -q "torch==2.13.0" --index-url https://download.pytorch.org/whl/cpu
 fi
 $PIP install -q -e ".[dev]"
+# LeRobot's dataset code without its dependencies (pyproject.toml's lerobot extra says why).
+$PIP install -q --no-deps "lerobot-dataset==0.4.4"
 # robosuite depends on opencv-python (GUI build); it shares the cv2 module with
 # opencv-python-headless and breaks it. Keep only the headless build.
 if $PIP show -q opencv-python >/dev/null 2>&1; then
