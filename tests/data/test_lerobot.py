@@ -224,6 +224,45 @@ def test_mixed_action_dims_are_padded_and_sliced_back(tmp_path):
     assert all(d.images is None for d in got.demos())
 
 
+def test_a_libero_file_exports_upright_through_its_key_map(tmp_path):
+    """LIBERO's own layout (key_map=libero): frames stored upside down, axis-angle orientation, no /mask."""
+    import h5py
+
+    src = tmp_path / "demos"
+    src.mkdir()
+    rng = np.random.default_rng(5)
+    stored = []
+    with h5py.File(src / "KITCHEN_SCENE1_put_the_bowl_on_the_plate_demo.hdf5", "w") as f:
+        g = f.create_group("data")
+        g.attrs["problem_info"] = json.dumps({"language_instruction": "put the bowl on the plate"})
+        g.attrs["env_args"] = json.dumps({"type": 1, "env_name": "Libero_Tabletop_Manipulation"})
+        for i, T in enumerate([5, 4, 6]):
+            agent, wrist = frames(T, rng)
+            e = g.create_group(f"demo_{i}")
+            for k, v in (("actions", rng.normal(size=(T, 7))), ("states", rng.normal(size=(T, 9))),
+                         ("rewards", np.zeros(T, np.uint8)), ("dones", np.zeros(T, np.uint8))):
+                e.create_dataset(k, data=v)
+            e.attrs["num_samples"] = T
+            o = e.create_group("obs")
+            for k, v in (("agentview_rgb", agent[:, ::-1, ::-1]), ("eye_in_hand_rgb", wrist[:, ::-1, ::-1]),
+                         ("ee_states", rng.normal(size=(T, 6))), ("gripper_states", rng.normal(size=(T, 2)))):
+                o.create_dataset(k, data=v)
+            stored.append(agent)
+    export_lerobot(src, tmp_path / "ds", "uvt/libero", key_map="libero", use_videos=False)
+    info = json.loads((tmp_path / "ds" / "meta" / "info.json").read_text())
+    assert {"observation.images.agentview", "observation.images.eye_in_hand"} <= set(info["features"])
+    got = load_lerobot_demos(tmp_path / "ds", {"cameras": ["observation.images.agentview",
+                                                           "observation.images.eye_in_hand"]},
+                             train_fraction=0.6, split_seed=0)
+    assert got.tasks == ["KITCHEN_SCENE1_put_the_bowl_on_the_plate"]
+    assert got.instructions == ["put the bowl on the plate"] and got.proprio_dim == 9
+    # no /mask in the source: the reader splits at read time, like the HDF5 reader would
+    assert (len(got.splits["train"]), len(got.splits["valid"])) == (2, 1)
+    for d in got.demos():
+        ep = int(d.key.split("_")[-1])
+        np.testing.assert_array_equal(d.images[:, 0].transpose(0, 2, 3, 1), stored[ep])   # upright again
+
+
 # --- a LeRobot dataset that uvt did not write ---------------------------------------------------------
 
 def _plain_dataset(root: Path, *, fps=10, state_dim=8):

@@ -72,17 +72,17 @@ def camera_name(obs_key: str) -> str:
 
 
 def state_names(f: DemoFile) -> list[str]:
-    """Names of the proprio columns, from the key map's parts for the file's first demo."""
-    obs = f._grp(f.demo_names[0])["obs"]
+    """Names of the proprio columns, from the key map's parts for the file's obs keys."""
+    obs = f.summary.obs_shapes          # obs key -> (per-step shape, dtype)
     names: list[str] = []
-    for i, (key, role, sl) in enumerate(f.key_map.proprio_parts(list(obs.keys()))):
+    for i, (key, role, sl) in enumerate(f.key_map.proprio_parts(list(obs))):
         arm = i // 3             # proprio_parts gives 3 parts per arm: pos, orientation, gripper
         if role == "pos":
             names += [f"robot{arm}_eef_pos_{c}" for c in "xyz"]
         elif role in ("quat", "axis_angle"):   # axis-angle is read as a quaternion
             names += [f"robot{arm}_eef_quat_{c}" for c in "xyzw"]
         else:
-            width = sl.stop if role == "zeros" else int(obs[key].shape[1])
+            width = sl.stop if role == "zeros" else int(obs[key][0][0])
             names += [f"robot{arm}_gripper_qpos_{j}" for j in range(width)]
     return names
 
