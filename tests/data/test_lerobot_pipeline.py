@@ -15,20 +15,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# Temporary shim until uvt.pipeline wires the LeRobot key in (its owner is restructuring it, so this
-# test does not edit it): the demos stage of an external LeRobot root takes uvt.data.lerobot's key.
-LAUNCH = """
-import runpy, sys
-from pathlib import Path
-import uvt.stages as S
-from uvt.data.lerobot import INFO, lerobot_demos_key
-hdf5_key = S.external_demos_key
-S.external_demos_key = lambda d: lerobot_demos_key(d) if (Path(d) / INFO).is_file() else hdf5_key(d)
-sys.argv = sys.argv[1:]
-runpy.run_path(sys.argv[0], run_name="__main__")
-"""
-
-
 @pytest.mark.slow
 def test_smoke_chain_trains_on_a_lerobot_dataset(tmp_path):
     from uvt.data.artifacts import load_codes
@@ -48,7 +34,7 @@ def test_smoke_chain_trains_on_a_lerobot_dataset(tmp_path):
     assert f"wrote {ds}: 4 episodes" in res.stdout
     frames = json.loads((ds / "meta" / "info.json").read_text())["total_frames"]
 
-    cmd = [sys.executable, "-c", LAUNCH, str(ROOT / "train.py"), "+experiment=smoke", "run_name=lerobot",
+    cmd = [sys.executable, str(ROOT / "train.py"), "+experiment=smoke", "run_name=lerobot",
            f"paths.output_dir={tmp_path / 'out'}", "trainer.enable_progress_bar=false", "num_threads=1",
            "data.format=lerobot", f"data.demos_dir={ds}"]
     res = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=1500)

@@ -39,7 +39,7 @@ from uvt.data.dataset import find_demo_files
 from uvt.data.hdf5 import PART_SUFFIX, TMP_SUFFIX, DemoFile, DemoFileError
 from uvt.data.keymap import make_key_map
 from uvt.data.lerobot import SIDECAR, SIDECAR_VERSION, camera_feature, lerobot_api
-from uvt.fileio import write_text_atomic
+from uvt.core.fileio import write_text_atomic
 
 log = logging.getLogger(__name__)
 

@@ -15,6 +15,12 @@ def check_paths(cfg: DictConfig) -> None:
     demos_dir = data.get("demos_dir")
     if demos_dir and not Path(demos_dir).expanduser().is_dir():
         raise FileNotFoundError(f"data.demos_dir={demos_dir}: no such directory")
+    fmt = data.get("format", "hdf5")
+    if fmt not in ("hdf5", "lerobot"):
+        raise ValueError(f"data.format={fmt!r}; valid: hdf5 | lerobot")
+    if fmt == "lerobot" and not demos_dir and _planned(cfg) != ["demos"]:
+        raise ValueError("data.format=lerobot reads a LeRobot dataset: set data.demos_dir=<dataset root> "
+                         "(collection writes HDF5 demos, the default format)")
     mvae = cfg.get("mvae") or {}
     codes = mvae.get("codes_file")
     if codes and not Path(codes).expanduser().is_file():

@@ -70,8 +70,13 @@ def datamodule(cfg: DictConfig, demos_dir: Path, **kwargs):
 
     paraphrases = {}
     wanted = cfg.data.get("tasks")
-    for f in Path(demos_dir).glob("*.hdf5"):
-        name = f.name.split(".")[0].removesuffix("_demo")     # LIBERO's files: <task>_demo.hdf5
+    if cfg.data.get("format", "hdf5") == "lerobot":
+        from uvt.data.lerobot import lerobot_task_names
+
+        names = lerobot_task_names(demos_dir)
+    else:   # LIBERO's files are <task>_demo.hdf5
+        names = [f.name.split(".")[0].removesuffix("_demo") for f in Path(demos_dir).glob("*.hdf5")]
+    for name in names:
         if wanted is not None and name not in wanted:
             continue
         try:
@@ -214,11 +219,19 @@ def build_targets(cfg: DictConfig, out: Path, mvae_dir: Path, demos_dir: Path | 
 # --- the cached stages, as the graph sees them ------------------------------------------------
 
 def _provided_demos(ctx) -> StageResult | None:
-    """A user-supplied demos directory (``data.demos_dir``) stands in for the collection stage."""
-    d = ctx.cfg.data.get("demos_dir") if "data" in ctx.cfg else None
+    """A user-supplied demos directory (``data.demos_dir``: HDF5 files, or a LeRobot dataset root with
+    ``data.format=lerobot``) stands in for the collection stage."""
+    data = ctx.cfg.data if "data" in ctx.cfg else {}
+    d = data.get("demos_dir")
     if not d:
         return None
-    return StageResult("demos", external_demos_key(d), Path(d), True, 0.0, {"external": str(d)})
+    if data.get("format", "hdf5") == "lerobot":
+        from uvt.data.lerobot import lerobot_demos_key
+
+        key = lerobot_demos_key(d, to_plain(data.get("feature_map")), list(data.cameras))
+    else:
+        key = external_demos_key(d)
+    return StageResult("demos", key, Path(d), True, 0.0, {"external": str(d)})
 
 
 CACHED_STAGES = (
