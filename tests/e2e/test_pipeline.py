@@ -1,23 +1,17 @@
 """The smoke chain end to end through train.py: every stage, cache reuse, external codes."""
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from helpers import ROOT, train
 
 
 def _train(tmp_path, *overrides, run_name="smoke"):
-    env = {**os.environ, "UVT_CACHE": str(tmp_path / "cache"), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    cmd = [sys.executable, str(ROOT / "train.py"), "+experiment=smoke", f"run_name={run_name}",
-           f"paths.output_dir={tmp_path / 'out'}", "trainer.enable_progress_bar=false", "num_threads=1", *overrides]
-    res = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
-    assert res.returncode == 0, res.stderr[-3000:]
+    res = train(tmp_path, "+experiment=smoke", f"run_name={run_name}", "trainer.enable_progress_bar=false",
+                "num_threads=1", *overrides)
     return json.loads((tmp_path / "out" / run_name / "metrics.json").read_text()), res
 
 

@@ -21,7 +21,7 @@ from uvt.core import progress as PG
 from uvt.pipeline import loggers as LG
 
 pytestmark = pytest.mark.filterwarnings(r"ignore:.*isinstance\(treespec, LeafSpec\)")  # Lightning 2.6 on torch 2.13
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 META = {"git_sha": "0123abcd", "git_dirty": False, "policy_key": "pk",
         "stage_keys": {"demos": "kd", "lam": "kl", "codes": "kc", "mvae": "km", "targets": "kt"}}
 

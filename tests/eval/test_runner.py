@@ -29,7 +29,7 @@ from uvt.sim.vector_env import EnvSpec, VectorEnv
 
 IMG = 32          # small renders keep the sim tests fast
 SEED = 1000
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class RandomPolicy:

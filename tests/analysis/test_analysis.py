@@ -21,7 +21,7 @@ from uvt.analysis import tsne as ts
 from uvt.data.artifacts import save_targets
 from uvt.data.hdf5 import DemoWriter
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 NOTEBOOKS = ROOT / "notebooks"
 TASKS = {"PickCube": "suite_a", "StackCube": "suite_a", "OpenDoor": "suite_b", "OpenDrawer": "suite_b"}
 DEMOS, T, K, D, IMG, LATENT = 3, 20, 4, 7, 32, 32

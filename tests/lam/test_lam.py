@@ -18,7 +18,7 @@ from uvt.lam import (build_lam, check_codes_match, check_frames, check_indices, 
                      load_lam, save_lam, train_lam)
 from uvt.lam.toy import MovingSquareDataset
 
-CONF = Path(__file__).resolve().parents[1] / "conf" / "lam"
+CONF = Path(__file__).resolve().parents[2] / "conf" / "lam"
 SIZE, GAP = 32, 4
 TARGETS = {"feature": ("uvt.lam.models.FeatureLAM", 16), "pixel": ("uvt.lam.models.PixelLAM", 32)}
 

@@ -2,38 +2,28 @@
 training stage, one short evaluation episode), as one Hydra multirun over ``+experiment=glob(*)``."""
 
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
+from helpers import ROOT, compose, train, train_env
 from uvt.pipeline.graph import plan
 from uvt.pipeline.stages import lam_config, mvae_config
 
-ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
 TINY = ["+trainer.fast_dev_run=true", "data.tasks=[Lift]", "data.demos_per_task=2", "data.image_size=32",
         "eval=smoke", "num_threads=1"]
 
 
 def _compose(overrides):
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=overrides, return_hydra_config=False)
-    return OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
+    return compose(overrides, plain=True)
 
 
 @pytest.fixture(scope="module")
 def multirun(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("experiments")
-    env = {**os.environ, "UVT_CACHE": str(tmp / "cache"), "MUJOCO_GL": "egl"}
-    cmd = [sys.executable, str(ROOT / "train.py"), "-m", "+experiment=glob(*)", *TINY,
-           f"paths.output_dir={tmp / 'out'}"]
-    proc = subprocess.run(cmd, cwd=tmp, env=env, capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    train(tmp, "-m", "+experiment=glob(*)", *TINY)
     return tmp / "out" / "sweeps"
 
 
@@ -67,8 +57,8 @@ def test_benchmark_policy_seeds_share_one_lam_and_mvae():
 
 
 def test_multirun_with_default_paths_lands_under_the_working_directory(tmp_path):
-    env = {**os.environ, "UVT_CACHE": str(tmp_path / "cache")}
-    cmd = [sys.executable, str(ROOT / "train.py"), "-m", "+sweep=gamma", "dry_run=true"]
-    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    cmd = [sys.executable, str(ROOT / "train.py"), "-m", "+sweep=gamma", "dry_run=true"]   # default paths
+    proc = subprocess.run(cmd, cwd=tmp_path, env=train_env(tmp_path / "cache"), capture_output=True, text=True,
+                          timeout=300)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert str(tmp_path / "outputs" / "sweeps" / "gamma") in proc.stdout

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EVERY = (10,)                 # rollout evaluation during the 40-step run: callback state that must survive
 POLICY = ("+experiment=smoke", "num_threads=1", "run_name=r", "policy.max_steps=40", "policy.ckpt_every=10",
           "policy.val_every=20", "eval=smoke", f"eval.every_steps=[{','.join(map(str, EVERY))}]",

@@ -23,7 +23,7 @@ from uvt.sim.perturb import (
 )
 from uvt.sim.tasks import get_task
 
-CONF = Path(__file__).resolve().parents[1] / "conf" / "perturbation"
+CONF = Path(__file__).resolve().parents[2] / "conf" / "perturbation"
 TASK = "Lift"      # the perturbations are task-agnostic; the cheapest scene keeps the test fast
 SEED = 3
 VISUAL = ("camera", "lighting", "color", "init_state", "sensor_noise")

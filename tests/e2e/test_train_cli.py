@@ -1,19 +1,12 @@
 """`train.py` end to end through a subprocess, as a user runs it."""
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from helpers import train
 
 
 def _train(tmp_path, *overrides, check=True):
-    env = {**os.environ, "UVT_CACHE": str(tmp_path / "cache"), "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, str(ROOT / "train.py"), f"paths.output_dir={tmp_path / 'out'}",
-           "trainer.enable_progress_bar=false", *overrides]
-    return subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300, check=check)
+    return train(tmp_path, "trainer.enable_progress_bar=false", *overrides, timeout=300, check=0 if check else None)
 
 
 def test_mvae_synthetic_runs_writes_metrics_and_reuses_cache(tmp_path):

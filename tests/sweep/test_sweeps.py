@@ -10,12 +10,10 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
-
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from helpers import ROOT, compose, train
 from uvt.core import config as CC
 from uvt.sweep import checks as CK
 from uvt.sweep import groups as GR
@@ -24,8 +22,6 @@ from uvt.core import runfiles as RF
 from uvt.sweep import summary as SM
 from uvt.sweep import status as ST
 
-ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
 SWEEPS = ROOT / "sweeps"
 GR.register_sweeps(SWEEPS)
 
@@ -36,8 +32,7 @@ HAS_OPTUNA = __import__("importlib.util").util.find_spec("hydra_plugins.hydra_op
 
 
 def _compose(overrides, hydra_cfg=False):
-    with initialize_config_dir(str(CONF), version_base="1.3"):
-        return compose("train", overrides=list(overrides), return_hydra_config=hydra_cfg)
+    return compose(overrides, hydra=hydra_cfg)
 
 
 def _points(sweep, *extra):
@@ -54,14 +49,7 @@ def _points(sweep, *extra):
 
 
 def _train(tmp, *args, cache=None, timeout=600, check=None):
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    if cache is not None:
-        env["UVT_CACHE"] = str(cache)
-    cmd = [sys.executable, str(ROOT / "train.py"), *args, f"paths.output_dir={tmp / 'out'}"]
-    res = subprocess.run(cmd, cwd=tmp, env=env, capture_output=True, text=True, timeout=timeout)
-    if check is not None:
-        assert res.returncode == check, f"rc={res.returncode}\n{res.stdout[-4000:]}\n{res.stderr[-4000:]}"
-    return res
+    return train(tmp, *args, cache=cache, timeout=timeout, check=check)
 
 
 def _dry_lines(out):

@@ -14,7 +14,7 @@ from transformers import (PaliGemmaConfig, PaliGemmaForConditionalGeneration, Pr
 from uvt.policy import build_policy, load_policy
 from uvt.policy.tokenizer import train_word_tokenizer
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
+CONF = Path(__file__).resolve().parents[2] / "conf"
 B, K, D, P, IMG = 2, 8, 7, 9, 32
 INSTR = ["pick up the red cube", "open the top drawer"]
 STATS = dict(action_stats={"q01": [-1.0] * D, "q99": [1.0] * D}, proprio_stats={"q01": [-1.0] * P, "q99": [1.0] * P})

@@ -12,41 +12,9 @@ import h5py
 import numpy as np
 import pytest
 
+from helpers import H, W, demo_arrays, write_task_file
 from uvt.data.hdf5 import DemoFile, DemoFileError, DemoWriter, split_demos, validate_file
 from uvt.data.keymap import LIBERO, axis_angle_to_quat, make_key_map
-
-H = W = 8
-
-
-def demo_arrays(T: int, rng: np.random.Generator, *, action_dim: int = 7, arms: int = 1,
-                gripper: bool = True) -> dict:
-    """Small random arrays in the form DemoWriter.add_demo takes (float64 like robosuite's obs)."""
-    obs = {"agentview_image": rng.integers(0, 256, (T, H, W, 3), dtype=np.uint8),
-           "robot0_eye_in_hand_image": rng.integers(0, 256, (T, H, W, 3), dtype=np.uint8)}
-    for a in range(arms):
-        obs[f"robot{a}_eef_pos"] = rng.normal(size=(T, 3))
-        obs[f"robot{a}_eef_quat"] = rng.normal(size=(T, 4))
-        if gripper:
-            obs[f"robot{a}_gripper_qpos"] = rng.normal(size=(T, 2))
-    dones = np.zeros(T, dtype=np.uint8)
-    dones[-1] = 1
-    return dict(actions=rng.normal(size=(T, action_dim)), states=rng.normal(size=(T, 11)),
-                rewards=rng.random(T), dones=dones, obs=obs, model_file="<mujoco model='m'/>",
-                seed=int(rng.integers(1 << 30)))
-
-
-def write_task_file(directory: Path, task: str, lengths, *, seed: int = 0, train_fraction: float = 0.5,
-                    **kw) -> tuple[Path, list[dict]]:
-    """A finished demo file <directory>/<task>.hdf5 with one demo per entry of ``lengths``."""
-    rng = np.random.default_rng(seed)
-    demos = [demo_arrays(T, rng, **kw) for T in lengths]
-    with DemoWriter(directory / f"{task}.hdf5", task=task, suite="test", instruction=f"do {task}",
-                    env_args={"env_name": task, "env_kwargs": {}}) as w:
-        for i, d in enumerate(demos):
-            w.add_demo(i, **d)
-        path = w.finalize(train_fraction=train_fraction, split_seed=seed)
-    return path, demos
-
 
 def _writer(path: Path, **kw) -> DemoWriter:
     return DemoWriter(path, task="Lift", suite="single_arm", instruction="lift the cube",

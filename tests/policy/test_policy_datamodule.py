@@ -9,11 +9,11 @@ import numpy as np
 import torch
 import yaml
 
-from test_data_hdf5 import write_task_file
+from helpers import write_task_file
 from uvt.data.datamodule import DemoDataModule
 from uvt.policy import build_policy, load_policy
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
+CONF = Path(__file__).resolve().parents[2] / "conf"
 
 
 def conf(group, name):

@@ -17,7 +17,7 @@ from uvt.policy import build_policy, load_policy
 from uvt.policy.optim import build_optimizer
 from uvt.policy.targets.base import masked_mean
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
+CONF = Path(__file__).resolve().parents[2] / "conf"
 B, K, D, P, N_TOK, CB, IMG = 4, 8, 7, 9, 4, 16, 32
 INSTR = ["pick up the red cube", "open the top drawer", "put the bowl on the plate", "pick up the red cube"]
 # Non-trivial robot-unit ranges, so a prediction left in normalised units would be caught.

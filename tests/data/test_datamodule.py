@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from test_data_hdf5 import write_task_file
+from helpers import write_task_file
 from uvt.data import dataset as dataset_mod
 from uvt.data.artifacts import ArtifactError, load_codes, load_targets, save_codes, save_targets
 from uvt.data.datamodule import DemoDataModule, SeededSampler

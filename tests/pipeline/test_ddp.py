@@ -3,7 +3,6 @@ user runs it) and for the MVAE LightningModule; the ddp / fsdp / gpu trainer con
 around Lightning's DDP launcher (upstream stages single-process, no local multirun, rank-0 reports)."""
 
 import json
-import os
 import re
 import subprocess
 import sys
@@ -13,14 +12,12 @@ from pathlib import Path
 
 import lightning as L
 import pytest
-from hydra import compose, initialize_config_dir
 from lightning.pytorch.strategies import DDPStrategy, FSDPStrategy
-from omegaconf import OmegaConf
 
+from helpers import ROOT, compose, train, train_env
 from uvt.core.config import to_plain
 from uvt.pipeline import trainer as S
 
-ROOT = Path(__file__).resolve().parents[1]
 LAYERS = {
     "paligemma": {"transformers.models.gemma.modeling_gemma.GemmaDecoderLayer",
                   "transformers.models.siglip.modeling_siglip.SiglipEncoderLayer"},
@@ -30,22 +27,15 @@ LAYERS = {
 
 
 def _compose(*overrides):
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=["+experiment=smoke", *overrides], return_hydra_config=False)
-    return OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
+    return compose(["+experiment=smoke", *overrides], plain=True)
 
 
 def _env(tmp_path):
-    env = {k: v for k, v in os.environ.items()
-           if not k.startswith(("SLURM_", "TORCHELASTIC", "LOCAL_RANK", "NODE_RANK", "WORLD_SIZE", "RANK",
-                                "MASTER_", "PL_"))}
-    return {**env, "UVT_CACHE": str(tmp_path / "cache"), "PYTHONUNBUFFERED": "1"}
+    return train_env(tmp_path / "cache")
 
 
 def _train(tmp_path, *args, timeout=420):
-    cmd = [sys.executable, str(ROOT / "train.py"), *args, "num_threads=1", f"paths.output_dir={tmp_path / 'out'}",
-           "trainer.enable_progress_bar=false"]
-    return subprocess.run(cmd, cwd=tmp_path, env=_env(tmp_path), capture_output=True, text=True, timeout=timeout)
+    return train(tmp_path, *args, "num_threads=1", "trainer.enable_progress_bar=false", timeout=timeout, check=None)
 
 
 # --- 2-process runs ---------------------------------------------------------------------------

@@ -1,0 +1,90 @@
+"""What many tests share: the repository's paths, config composition, and running train.py."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from omegaconf import OmegaConf
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+# Launcher variables of an outer distributed job: a test's train.py must not think it is a rank of one.
+_LAUNCH_VARS = ("SLURM_", "TORCHELASTIC", "LOCAL_RANK", "NODE_RANK", "WORLD_SIZE", "RANK", "MASTER_", "PL_")
+
+
+def compose(overrides: Sequence[str] = (), *, hydra: bool = False, plain: bool = False):
+    """``conf/train.yaml`` composed with ``overrides`` (``hydra``: with the hydra node; ``plain``: as a
+    fresh DictConfig of the unresolved values, what uvt.pipeline receives from train.py)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        cfg = hydra_compose("train", overrides=list(overrides), return_hydra_config=hydra)
+    return OmegaConf.create(OmegaConf.to_container(cfg, resolve=False)) if plain else cfg
+
+
+def train_env(cache: Path | None = None, **extra: str) -> dict[str, str]:
+    """The environment of a train.py subprocess: no outer launcher's variables, unbuffered output,
+    headless rendering, and its own artifact cache when ``cache`` is given."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(_LAUNCH_VARS)}
+    env.update(PYTHONUNBUFFERED="1", MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    if cache is not None:
+        env["UVT_CACHE"] = str(cache)
+    env.update(extra)
+    return env
+
+
+def train(tmp: Path, *args: str, cache: Path | None | bool = True, timeout: float = 900, check: int | None = 0,
+          env: dict[str, str] | None = None, **kw) -> subprocess.CompletedProcess:
+    """``python train.py <args> paths.output_dir=<tmp>/out`` in ``tmp``. ``cache``: True gives the run
+    ``<tmp>/cache``, a path that one, False/None the caller's environment. ``check``: the exit status
+    to assert (None: do not check)."""
+    cache = tmp / "cache" if cache is True else (cache or None)
+    cmd = [sys.executable, str(ROOT / "train.py"), *args, f"paths.output_dir={tmp / 'out'}"]
+    res = subprocess.run(cmd, cwd=tmp, env=env or train_env(cache), capture_output=True, text=True,
+                         timeout=timeout, **kw)
+    if check is not None:
+        assert res.returncode == check, f"rc={res.returncode}\n{res.stdout[-4000:]}\n{res.stderr[-4000:]}"
+    return res
+
+
+# --- small demo files ----------------------------------------------------------------------------------
+
+H = W = 8
+
+
+def demo_arrays(T: int, rng: np.random.Generator, *, action_dim: int = 7, arms: int = 1,
+                gripper: bool = True) -> dict:
+    """Small random arrays in the form DemoWriter.add_demo takes (float64 like robosuite's obs)."""
+    obs = {"agentview_image": rng.integers(0, 256, (T, H, W, 3), dtype=np.uint8),
+           "robot0_eye_in_hand_image": rng.integers(0, 256, (T, H, W, 3), dtype=np.uint8)}
+    for a in range(arms):
+        obs[f"robot{a}_eef_pos"] = rng.normal(size=(T, 3))
+        obs[f"robot{a}_eef_quat"] = rng.normal(size=(T, 4))
+        if gripper:
+            obs[f"robot{a}_gripper_qpos"] = rng.normal(size=(T, 2))
+    dones = np.zeros(T, dtype=np.uint8)
+    dones[-1] = 1
+    return dict(actions=rng.normal(size=(T, action_dim)), states=rng.normal(size=(T, 11)),
+                rewards=rng.random(T), dones=dones, obs=obs, model_file="<mujoco model='m'/>",
+                seed=int(rng.integers(1 << 30)))
+
+
+def write_task_file(directory: Path, task: str, lengths, *, seed: int = 0, train_fraction: float = 0.5,
+                    **kw) -> tuple[Path, list[dict]]:
+    """A finished demo file <directory>/<task>.hdf5 with one demo per entry of ``lengths``."""
+    from uvt.data.hdf5 import DemoWriter
+
+    rng = np.random.default_rng(seed)
+    demos = [demo_arrays(T, rng, **kw) for T in lengths]
+    with DemoWriter(directory / f"{task}.hdf5", task=task, suite="test", instruction=f"do {task}",
+                    env_args={"env_name": task, "env_kwargs": {}}) as w:
+        for i, d in enumerate(demos):
+            w.add_demo(i, **d)
+        path = w.finalize(train_fraction=train_fraction, split_seed=seed)
+    return path, demos
