@@ -21,6 +21,8 @@ def check_paths(cfg: DictConfig) -> None:
     if fmt == "lerobot" and not demos_dir and _planned(cfg) != ["demos"]:
         raise ValueError("data.format=lerobot reads a LeRobot dataset: set data.demos_dir=<dataset root> "
                          "(collection writes HDF5 demos, the default format)")
+    if demos_dir and fmt == "hdf5":
+        check_demo_files(Path(demos_dir).expanduser(), data)
     mvae = cfg.get("mvae") or {}
     codes = mvae.get("codes_file")
     if codes and not Path(codes).expanduser().is_file():
@@ -34,3 +36,37 @@ def check_paths(cfg: DictConfig) -> None:
 def _planned(cfg: DictConfig) -> list[str]:
     until = cfg.get("run_until", "policy")
     return list(STAGE_ORDER[: STAGE_ORDER.index(until) + 1]) if until in STAGE_ORDER else []
+
+
+def check_demo_files(demos_dir: Path, data) -> None:
+    """A user's HDF5 demos: readable through the key map, frames of ``data.image_size`` (the policy is
+    built for it), and for a LIBERO suite only that suite's tasks (a libero_object file under
+    data=libero_spatial would train on one suite and evaluate on another)."""
+    from uvt.core.config import to_plain
+    from uvt.data.dataset import find_demo_files
+    from uvt.data.hdf5 import validate_file
+    from uvt.data.keymap import make_key_map
+    from uvt.sim.tasks import LIBERO_SUITES, get_suite
+
+    km = make_key_map(to_plain(data.get("key_map")), list(data.get("cameras") or []))
+    files = find_demo_files(demos_dir)
+    wanted = data.get("tasks")
+    suite = data.get("suite")
+    valid = [t.name for t in get_suite(suite)] if suite in LIBERO_SUITES else None
+    size = int(data.get("image_size", 0))
+    for f in files:
+        s = validate_file(f, km)
+        if wanted is not None and s.task not in wanted:
+            continue
+        if valid is not None and s.task not in valid:
+            from uvt.sim.tasks import get_task
+
+            try:
+                other = f"a task of {get_task(s.task).suite}"
+            except KeyError:
+                other = "not a LIBERO task"
+            raise ValueError(f"{f}: its task {s.task!r} is {other}, but data={suite}; point data.demos_dir at "
+                             f"that suite's files or choose data=<its suite>. {suite}'s tasks: {valid}")
+        if tuple(s.image_shape) not in ((-1, -1), (size, size)):
+            raise ValueError(f"{f}: frames are {s.image_shape[0]}x{s.image_shape[1]} but data.image_size={size}: "
+                             f"set data.image_size={s.image_shape[0]} (the policy is built for that size)")

@@ -1,0 +1,6 @@
+# libero_10 (docs/libero.md): as libero_spatial.yaml, another LIBERO suite.
+defaults:
+  - libero_spatial
+  - _self_
+
+suite: libero_10
