@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -88,3 +89,40 @@ def write_task_file(directory: Path, task: str, lengths, *, seed: int = 0, train
             w.add_demo(i, **d)
         path = w.finalize(train_fraction=train_fraction, split_seed=seed)
     return path, demos
+
+
+def write_libero_file(path: Path, lengths, *, rng, combined: bool = True, separate: bool = True, size: int = H,
+                      instruction: str = "put the bowl on the plate") -> list[dict]:
+    """A file in the layout LIBERO's create_dataset.py writes (no /mask, no task attr); frames ``size`` px."""
+    import h5py
+
+    demos = []
+    with h5py.File(path, "w") as f:
+        g = f.create_group("data")
+        g.attrs["problem_info"] = json.dumps({"problem_name": "libero_tabletop_manipulation",
+                                              "language_instruction": instruction})
+        g.attrs["env_args"] = json.dumps({"type": 1, "env_name": "Libero_Tabletop_Manipulation"})
+        g.attrs["macros_image_convention"] = "opengl"
+        for i, T in enumerate(lengths):
+            aa = rng.normal(size=(T, 3))
+            d = {"agentview_rgb": rng.integers(0, 256, (T, size, size, 3), dtype=np.uint8),
+                 "eye_in_hand_rgb": rng.integers(0, 256, (T, size, size, 3), dtype=np.uint8),
+                 "pos": rng.normal(size=(T, 3)), "aa": aa, "gripper_states": rng.normal(size=(T, 2)),
+                 "joint_states": rng.normal(size=(T, 7)), "actions": rng.normal(size=(T, 7))}
+            demos.append(d)
+            e = g.create_group(f"demo_{i}")
+            e.create_dataset("actions", data=d["actions"])          # float64, as LIBERO stores it
+            e.create_dataset("states", data=rng.normal(size=(T, 9)))
+            e.create_dataset("rewards", data=np.zeros(T, np.uint8))  # LIBERO's rewards are uint8
+            e.create_dataset("dones", data=np.zeros(T, np.uint8))
+            e.attrs["num_samples"] = T
+            e.attrs["model_file"] = "<mujoco/>"
+            o = e.create_group("obs")
+            for k in ("agentview_rgb", "eye_in_hand_rgb", "gripper_states", "joint_states"):
+                o.create_dataset(k, data=d[k])
+            if combined:
+                o.create_dataset("ee_states", data=np.concatenate([d["pos"], aa], 1))
+            if separate:
+                o.create_dataset("ee_pos", data=d["pos"])
+                o.create_dataset("ee_ori", data=aa)
+    return demos

@@ -12,7 +12,7 @@ import h5py
 import numpy as np
 import pytest
 
-from helpers import H, W, demo_arrays, write_task_file
+from helpers import H, W, demo_arrays, write_libero_file, write_task_file
 from uvt.data.hdf5 import DemoFile, DemoFileError, DemoWriter, split_demos, validate_file
 from uvt.data.keymap import LIBERO, axis_angle_to_quat, make_key_map
 
@@ -269,40 +269,6 @@ def test_bimanual_proprio_per_arm_and_gripperless(tmp_path):
 
 
 # --- key maps / LIBERO -------------------------------------------------------------------------------
-
-def write_libero_file(path: Path, lengths, *, rng, combined: bool = True, separate: bool = True) -> list[dict]:
-    """A file in the layout LIBERO's create_dataset.py writes (no /mask, no task attr)."""
-    demos = []
-    with h5py.File(path, "w") as f:
-        g = f.create_group("data")
-        g.attrs["problem_info"] = json.dumps({"problem_name": "libero_tabletop_manipulation",
-                                              "language_instruction": "put the bowl on the plate"})
-        g.attrs["env_args"] = json.dumps({"type": 1, "env_name": "Libero_Tabletop_Manipulation"})
-        g.attrs["macros_image_convention"] = "opengl"
-        for i, T in enumerate(lengths):
-            aa = rng.normal(size=(T, 3))
-            d = {"agentview_rgb": rng.integers(0, 256, (T, H, W, 3), dtype=np.uint8),
-                 "eye_in_hand_rgb": rng.integers(0, 256, (T, H, W, 3), dtype=np.uint8),
-                 "pos": rng.normal(size=(T, 3)), "aa": aa, "gripper_states": rng.normal(size=(T, 2)),
-                 "joint_states": rng.normal(size=(T, 7)), "actions": rng.normal(size=(T, 7))}
-            demos.append(d)
-            e = g.create_group(f"demo_{i}")
-            e.create_dataset("actions", data=d["actions"])          # float64, as LIBERO stores it
-            e.create_dataset("states", data=rng.normal(size=(T, 9)))
-            e.create_dataset("rewards", data=np.zeros(T, np.uint8))  # LIBERO's rewards are uint8
-            e.create_dataset("dones", data=np.zeros(T, np.uint8))
-            e.attrs["num_samples"] = T
-            e.attrs["model_file"] = "<mujoco/>"
-            o = e.create_group("obs")
-            for k in ("agentview_rgb", "eye_in_hand_rgb", "gripper_states", "joint_states"):
-                o.create_dataset(k, data=d[k])
-            if combined:
-                o.create_dataset("ee_states", data=np.concatenate([d["pos"], aa], 1))
-            if separate:
-                o.create_dataset("ee_pos", data=d["pos"])
-                o.create_dataset("ee_ori", data=aa)
-    return demos
-
 
 @pytest.mark.parametrize("combined, separate", [(True, True), (True, False), (False, True)])
 def test_libero_key_map_reads_a_libero_file(tmp_path, combined, separate):
