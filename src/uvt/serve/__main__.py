@@ -1,0 +1,40 @@
+"""``python -m uvt.serve ckpt_path=PATH [port=8000] [host=127.0.0.1] [keys.state=...]`` (conf/serve.yaml).
+
+Loads the checkpoint with ``uvt.policy.load_policy`` and serves it until Ctrl-C. docs/serving.md.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="serve")
+def main(cfg: DictConfig) -> None:
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    if cfg.num_threads is not None:
+        import torch
+
+        torch.set_num_threads(int(cfg.num_threads))
+    from uvt.serve.server import serve_checkpoint
+
+    c = OmegaConf.to_container(cfg, resolve=True)
+    server = serve_checkpoint(c["ckpt_path"], device=c["device"], host=c["host"], port=c["port"],
+                              cameras=c["cameras"], keys=c["keys"], default_prompt=c["default_prompt"],
+                              instructions=c["instructions"], max_queue=c["max_queue"], max_batch=c["max_batch"],
+                              merge_requests=c["merge_requests"], max_message_mb=c["max_message_mb"])
+    m = server.metadata
+    print(f"uvt policy server: {m['policy']['name']} on ws://{server.host}:{server.port} | "
+          f"actions {m['action_chunk']} x {m['action_dim']} | images {m['image_size']} {m['cameras']} | "
+          f"state {m['state_dim']} | keys {m['keys']}", flush=True)
+    server.serve_forever()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,293 @@
+"""uvt.serve.server through openpi's real client (openpi-client from PyPI) and raw websockets on
+127.0.0.1: metadata, actions equal to in-process predict_action, bad input answered while the server
+keeps serving, dropped clients, the queue bound, concurrent clients, and a responsive event loop."""
+
+from __future__ import annotations
+
+import threading
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+from openpi_client import image_tools
+from openpi_client.websocket_client_policy import WebsocketClientPolicy
+from websockets.sync.client import connect
+
+from serve_helpers import ACTION_STATS, D, IMG, INSTR, K, P, as_policy_obs, openpi_obs, tiny_policy
+from uvt.serve import PolicyServer, RemotePolicy, RemotePolicyError
+from uvt.serve.protocol import pack, unpack
+
+
+class Slow:
+    """A policy that takes ``delay_s`` per call: the time window the load tests need."""
+
+    def __init__(self, policy, delay_s: float):
+        self.policy, self.delay_s, self.calls = policy, delay_s, []
+
+    def __getattr__(self, name):
+        return getattr(self.policy, name)
+
+    def predict_action(self, obs):
+        self.calls.append(len(obs["proprio"]))
+        time.sleep(self.delay_s)
+        return self.policy.predict_action(obs)
+
+
+def expected(policy, obs: dict) -> np.ndarray:
+    policy.reset()
+    return policy.predict_action(as_policy_obs(obs))[0]
+
+
+@pytest.fixture(scope="module")
+def server(policy):
+    with PolicyServer(policy, port=0, instructions=INSTR, name="tiny") as s:
+        yield s
+
+
+def test_openpi_client_gets_metadata_and_actions_in_robot_units(server, policy):
+    client = WebsocketClientPolicy(host="127.0.0.1", port=server.port)
+    meta = client.get_server_metadata()
+    assert (meta["action_dim"], meta["action_chunk"], meta["state_dim"]) == (D, K, P)
+    assert meta["image_size"] == [IMG, IMG] and meta["cameras"] == ["agentview", "robot0_eye_in_hand"]
+    assert meta["keys"] == {"images": {"agentview": "observation/image", "robot0_eye_in_hand": "observation/wrist_image"},
+                            "state": "observation/state", "prompt": "prompt"}
+    assert meta["instruction"]["key"] == "prompt" and meta["instruction"]["examples"] == INSTR
+    assert {"lift", "red", "cube"} <= set(meta["instruction"]["vocabulary"])
+    assert meta["action_range"] == {"q01": pytest.approx(ACTION_STATS["q01"]), "q99": pytest.approx(ACTION_STATS["q99"])}
+
+    rng = np.random.default_rng(1)
+    for hw in [(224, 224), (480, 640), (IMG, IMG)]:        # any size: resized with pad on the server
+        obs = openpi_obs(rng, hw=hw)
+        out = client.infer(obs)
+        a = out["actions"]
+        assert a.shape == (K, D) and a.dtype == np.float32
+        small = {**obs, **{k: image_tools.resize_with_pad(obs[k], IMG, IMG)
+                           for k in ("observation/image", "observation/wrist_image")}}
+        np.testing.assert_allclose(a, expected(policy, small), rtol=0, atol=1e-6)
+        assert out["server_timing"]["infer_ms"] > 0
+    # robot units: inside the training range, and not the normalised [-1, 1] values
+    assert np.all(a >= np.array(ACTION_STATS["q01"]) - 1e-5) and np.all(a <= np.array(ACTION_STATS["q99"]) + 1e-5)
+
+
+BAD = {
+    "missing key": (lambda o: o.pop("observation/state"), "missing key 'observation/state'"),
+    "float image": (lambda o: o.update({"observation/image": o["observation/image"] / 255.0}), "must be uint8"),
+    "chw image": (lambda o: o.update({"observation/wrist_image": np.zeros((3, 64, 64), np.uint8)}),
+                  "got shape (3, 64, 64)"),
+    "state dim": (lambda o: o.update({"observation/state": np.zeros(P + 1)}), "got (10,)"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_input_is_answered_and_the_connection_and_server_keep_serving(server, policy, case):
+    change, match = BAD[case]
+    rng = np.random.default_rng(2)
+    client, other = WebsocketClientPolicy("127.0.0.1", server.port), WebsocketClientPolicy("127.0.0.1", server.port)
+    bad = openpi_obs(rng)
+    change(bad)
+    with pytest.raises(RuntimeError, match="bad_request") as e:
+        client.infer(bad)
+    assert match in str(e.value)
+    good = openpi_obs(rng)
+    np.testing.assert_allclose(client.infer(good)["actions"], expected(policy, good), atol=1e-6)   # same connection
+    np.testing.assert_allclose(other.infer(good)["actions"], expected(policy, good), atol=1e-6)
+
+
+def test_non_msgpack_and_text_frames_are_answered(server, policy):
+    good = openpi_obs(np.random.default_rng(3))
+    with connect(server.url, max_size=None) as ws:
+        unpack(ws.recv())                                   # metadata
+        for frame in (b"\xc1\x00 not msgpack", "a text frame", pack([1, 2, 3])):
+            ws.send(frame)
+            reply = ws.recv(timeout=10)
+            assert isinstance(reply, str) and reply.startswith("bad_request:")
+        ws.send(pack(good))
+        np.testing.assert_allclose(unpack(ws.recv(timeout=10))["actions"], expected(policy, good), atol=1e-6)
+
+
+def test_client_dropping_mid_request_does_not_take_the_server_down(policy):
+    slow = Slow(policy, 0.5)
+    with PolicyServer(slow, port=0) as s:
+        obs = openpi_obs(np.random.default_rng(4))
+        for _ in range(2):                                  # one dropped while running, one while queued
+            ws = connect(s.url, max_size=None)
+            ws.recv()
+            ws.send(pack(obs))
+            ws.send(pack(obs))
+            time.sleep(0.1)
+            ws.socket.close()                               # abrupt: no closing handshake
+        time.sleep(1.5)
+        client = WebsocketClientPolicy("127.0.0.1", s.port)
+        np.testing.assert_allclose(client.infer(obs)["actions"], expected(policy, obs), atol=1e-6)
+        assert s.counters.dropped == 2 and s.counters.served == 1
+
+
+def test_queue_bound_refuses_clearly_and_served_replies_are_right(policy):
+    slow = Slow(policy, 0.6)
+    n = 5
+    with PolicyServer(slow, port=0, max_queue=1) as s:
+        rng = np.random.default_rng(5)
+        obs = [openpi_obs(rng, prompt=INSTR[i % 3]) for i in range(n)]
+        socks = [connect(s.url, max_size=None) for _ in range(n)]
+        for ws in socks:
+            ws.recv()
+        for ws, o in zip(socks, obs):                       # all arrive within one inference call
+            ws.send(pack(o))
+        replies = [ws.recv(timeout=30) for ws in socks]
+        busy = [r for r in replies if isinstance(r, str)]
+        served = [(r, o) for r, o in zip(replies, obs) if not isinstance(r, str)]
+        assert len(busy) >= n - 2 and len(served) >= 1     # 1 running + max_queue=1 waiting; the rest refused
+        assert all(r.startswith("busy:") and "max_queue=1" in r for r in busy)
+        for r, o in served:
+            np.testing.assert_allclose(unpack(r)["actions"], expected(policy, o), atol=1e-6)
+        assert s.counters.refused_busy == len(busy)
+        # a refused client is still connected and is served once the queue has room
+        i = next(i for i, r in enumerate(replies) if isinstance(r, str))
+        socks[i].send(pack(obs[i]))
+        np.testing.assert_allclose(unpack(socks[i].recv(timeout=30))["actions"], expected(policy, obs[i]), atol=1e-6)
+        for ws in socks:
+            ws.close()
+
+
+def test_concurrent_clients_get_their_own_answers(server, policy):
+    rng = np.random.default_rng(6)
+    clients, per = 4, 6
+    obs = [[openpi_obs(rng, prompt=INSTR[c % 3]) for _ in range(per)] for c in range(clients)]
+    want = [[expected(policy, o) for o in row] for row in obs]
+    # a mix-up would be visible: different observations give different actions
+    assert min(np.abs(want[0][0] - w).max() for row in want for w in row[1:]) > 1e-4
+    got = [[None] * per for _ in range(clients)]
+    errors = []
+
+    def drive(c):
+        try:
+            cl = WebsocketClientPolicy("127.0.0.1", server.port)
+            for i, o in enumerate(obs[c]):
+                got[c][i] = cl.infer(o)["actions"]
+        except Exception as e:   # surfaced below
+            errors.append(e)
+
+    threads = [threading.Thread(target=drive, args=(c,)) for c in range(clients)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not errors, errors
+    for c in range(clients):
+        for i in range(per):
+            np.testing.assert_allclose(got[c][i], want[c][i], atol=1e-6)
+
+
+def test_event_loop_answers_while_a_slow_inference_runs(policy):
+    with PolicyServer(Slow(policy, 1.5), port=0) as s:
+        busy = connect(s.url, max_size=None)
+        busy.recv()
+        busy.send(pack(openpi_obs(np.random.default_rng(7))))
+        time.sleep(0.2)                                     # the worker is now inside predict_action
+        t = time.monotonic()
+        with connect(s.url, max_size=None) as ws:
+            meta = unpack(ws.recv(timeout=5))
+        assert urllib.request.urlopen(f"http://127.0.0.1:{s.port}/healthz", timeout=5).status == 200
+        assert time.monotonic() - t < 0.5 and meta["action_chunk"] == K
+        assert not isinstance(busy.recv(timeout=10), str)
+        busy.close()
+
+
+def test_merged_requests_give_the_same_actions_in_fewer_calls(policy):
+    slow = Slow(policy, 0.4)
+    with PolicyServer(slow, port=0, merge_requests=True, max_batch=8) as s:
+        rng = np.random.default_rng(8)
+        obs = [openpi_obs(rng, prompt=INSTR[i % 3]) for i in range(4)]
+        socks = [connect(s.url, max_size=None) for _ in obs]
+        for ws in socks:
+            ws.recv()
+        for ws, o in zip(socks, obs):
+            ws.send(pack(o))
+        replies = [unpack(ws.recv(timeout=30)) for ws in socks]
+        for r, o in zip(replies, obs):
+            np.testing.assert_allclose(r["actions"], expected(policy, o), atol=1e-5)
+        assert len(slow.calls) < len(obs) and sum(slow.calls) == len(obs)   # the queued ones ran together
+        for ws in socks:
+            ws.close()
+
+
+def test_remote_policy_batches_and_matches_in_process(server, policy):
+    rng = np.random.default_rng(9)
+    batch = {"images": rng.integers(0, 256, (3, 2, 3, IMG, IMG), dtype=np.uint8),
+             "proprio": rng.uniform(-1, 2, (3, P)).astype(np.float32), "instruction": INSTR}
+    with RemotePolicy("127.0.0.1", server.port) as remote:
+        assert (remote.image_hw, remote.num_views, remote.chunk, remote.action_dim) == ((IMG, IMG), 2, K, D)
+        remote.reset()
+        a = remote.predict_action(batch)
+        policy.reset()
+        assert a.shape == (3, K, D)
+        np.testing.assert_array_equal(a, policy.predict_action(batch))
+        with pytest.raises(RemotePolicyError, match="bad_request.*observation/state") as e:
+            remote.predict_action({**batch, "proprio": batch["proprio"][:, :5]})
+        assert e.value.kind == "bad_request"
+
+
+def test_flow_policy_each_connection_has_its_own_noise_stream():
+    flow = tiny_policy("flow_matching", seed=1)
+    rng = np.random.default_rng(10)
+    batch = {"images": rng.integers(0, 256, (2, 2, 3, IMG, IMG), dtype=np.uint8),
+             "proprio": rng.uniform(-1, 2, (2, P)).astype(np.float32), "instruction": INSTR[:2]}
+    flow.reset()
+    local = [flow.predict_action(batch) for _ in range(3)]
+    assert not np.allclose(local[0], local[1])             # a sampling policy: fresh noise each call
+    with PolicyServer(flow, port=0) as s, RemotePolicy("127.0.0.1", s.port) as a, \
+            RemotePolicy("127.0.0.1", s.port) as b:
+        a.reset()
+        b.reset()
+        got_a, got_b = [], []
+        for _ in range(3):                                  # interleaved: each stream is still its own
+            got_a.append(a.predict_action(batch))
+            got_b.append(b.predict_action(batch))
+        a.reset()
+        again = a.predict_action(batch)
+    for x, y, z in zip(local, got_a, got_b):
+        np.testing.assert_allclose(y, x, atol=1e-6)
+        np.testing.assert_allclose(z, x, atol=1e-6)
+    np.testing.assert_allclose(again, local[0], atol=1e-6)
+
+
+def test_remote_policy_retries_when_the_server_is_busy(policy):
+    slow = Slow(policy, 0.3)
+    rng = np.random.default_rng(11)
+    batch = {"images": rng.integers(0, 256, (1, 2, 3, IMG, IMG), dtype=np.uint8),
+             "proprio": rng.uniform(-1, 2, (1, P)).astype(np.float32), "instruction": INSTR[:1]}
+    policy.reset()
+    want = policy.predict_action(batch)
+    with PolicyServer(slow, port=0, max_queue=1) as s:
+        remotes = [RemotePolicy("127.0.0.1", s.port, busy_wait_s=30) for _ in range(4)]
+        got, errors = [None] * 4, []
+
+        def drive(i):
+            try:
+                got[i] = remotes[i].predict_action(batch)
+            except Exception as e:   # surfaced below
+                errors.append(e)
+
+        threads = [threading.Thread(target=drive, args=(i,)) for i in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(60)
+        assert not errors, errors
+        assert s.counters.refused_busy >= 1 and s.counters.served == 4   # refused at first, then served
+        for g in got:
+            np.testing.assert_allclose(g, want, atol=1e-6)
+        r = RemotePolicy("127.0.0.1", s.port, busy_wait_s=0)          # no retry budget: the error surfaces
+        blockers = [connect(s.url, max_size=None) for _ in range(2)]    # one running, one filling the queue
+        for ws in blockers:
+            ws.recv()
+            ws.send(pack(openpi_obs(rng)))
+        time.sleep(0.1)
+        with pytest.raises(RemotePolicyError, match="busy") as e:
+            r.predict_action(batch)
+        assert e.value.kind == "busy"
+        for ws in blockers:
+            ws.close()
+        for x in remotes + [r]:
+            x.close()
