@@ -1,6 +1,7 @@
 """Standalone rollout evaluation of a saved checkpoint (Hydra):
 
     python eval.py ckpt_path=outputs/<run>/policy.ckpt eval=standard|perturbed|smoke [eval.trials_per_task=...]
+    python eval.py policy=remote host=127.0.0.1 port=8000 eval=...   # a policy served by `python -m uvt.serve`
 
 Loads the policy with ``uvt.policy.build.load_policy`` and writes the results table (Markdown + CSV)
 and the videos under ``output_dir``. See docs/evaluation.md.
@@ -20,7 +21,15 @@ def main(cfg: DictConfig) -> None:
     eval_cfg = OmegaConf.to_container(cfg.eval, resolve=True)
     if not eval_cfg.get("enabled", True):
         raise SystemExit("eval=none disables evaluation; pick eval=standard, perturbed or smoke")
-    res = evaluate_checkpoint(cfg.ckpt_path, eval_cfg, cfg.output_dir, device=cfg.device)
+    if cfg.policy == "remote":
+        from uvt.serve.client import evaluate_remote
+
+        res = evaluate_remote(cfg.host, cfg.port, eval_cfg, cfg.output_dir)
+    elif cfg.policy == "checkpoint":
+        res = evaluate_checkpoint(cfg.ckpt_path, eval_cfg, cfg.output_dir, device=cfg.device)
+    else:
+        raise SystemExit(f"policy must be 'checkpoint' (ckpt_path=...) or 'remote' (host=... port=...), "
+                         f"got {cfg.policy!r}")
     print(res.to_markdown(), end="")
     print(f"results written to {cfg.output_dir}")
 

@@ -17,7 +17,7 @@ CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 def main(cfg: DictConfig) -> None:
     import logging
 
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("websockets").setLevel(logging.WARNING)   # not one line per connection and health check
     if cfg.num_threads is not None:
         import torch
 
@@ -30,9 +30,9 @@ def main(cfg: DictConfig) -> None:
                               instructions=c["instructions"], max_queue=c["max_queue"], max_batch=c["max_batch"],
                               merge_requests=c["merge_requests"], max_message_mb=c["max_message_mb"])
     m = server.metadata
-    print(f"uvt policy server: {m['policy']['name']} on ws://{server.host}:{server.port} | "
-          f"actions {m['action_chunk']} x {m['action_dim']} | images {m['image_size']} {m['cameras']} | "
-          f"state {m['state_dim']} | keys {m['keys']}", flush=True)
+    # the address (with the bound port when port=0) is logged once the socket is open
+    print(f"uvt policy server: {m['policy']['name']} | actions {m['action_chunk']} x {m['action_dim']} | "
+          f"images {m['image_size']} {m['cameras']} | state {m['state_dim']} | keys {m['keys']}", flush=True)
     server.serve_forever()
 
 

@@ -123,6 +123,27 @@ class Prepared:
     batched: bool             # False: an openpi single observation, the reply drops the batch axis
 
 
+def check_keys(cameras: Sequence[str], keys: Mapping | None) -> tuple[tuple[str, ...], tuple[str, ...], dict]:
+    """The key map's own checks (no policy needed, so a server fails on them before loading anything):
+    (cameras, image keys, keys)."""
+    keys = dict(DEFAULT_KEYS if keys is None else keys)
+    unknown = sorted(set(keys) - set(DEFAULT_KEYS))
+    missing = sorted(set(DEFAULT_KEYS) - set(keys))
+    if unknown or missing:
+        raise ValueError(f"keys must have exactly {sorted(DEFAULT_KEYS)}; unknown {unknown}, missing {missing}")
+    image_keys = keys["images"]
+    if isinstance(image_keys, str) or not isinstance(image_keys, Sequence):
+        raise ValueError(f"keys.images must be a list of request keys, one per camera, got {image_keys!r}")
+    cameras, image_keys = tuple(str(c) for c in cameras), tuple(str(k) for k in image_keys)
+    if len(image_keys) != len(cameras):
+        raise ValueError(f"keys.images has {len(image_keys)} keys {list(image_keys)} for {len(cameras)} cameras "
+                         f"{list(cameras)}: one request key per camera, in the same order")
+    every = [*image_keys, str(keys["state"]), str(keys["prompt"])]
+    if len(set(every)) != len(every) or RESET_KEY in every:
+        raise ValueError(f"request keys must be distinct and not {RESET_KEY!r}, got {every}")
+    return cameras, image_keys, keys
+
+
 @dataclass(frozen=True)
 class ObsSpec:
     """What a request must hold: one image key per camera (policy view order), the state key and the
@@ -140,24 +161,10 @@ class ObsSpec:
     def build(cls, *, num_views: int, image_hw: Sequence[int], state_dim: int,
               cameras: Sequence[str] = DEFAULT_CAMERAS, keys: Mapping | None = None,
               default_prompt: str | None = None, max_batch: int = 32) -> ObsSpec:
-        keys = dict(DEFAULT_KEYS if keys is None else keys)
-        unknown = sorted(set(keys) - set(DEFAULT_KEYS))
-        missing = sorted(set(DEFAULT_KEYS) - set(keys))
-        if unknown or missing:
-            raise ValueError(f"keys must have exactly {sorted(DEFAULT_KEYS)}; unknown {unknown}, missing {missing}")
-        image_keys = keys["images"]
-        if isinstance(image_keys, str) or not isinstance(image_keys, Sequence):
-            raise ValueError(f"keys.images must be a list of request keys, one per camera, got {image_keys!r}")
-        cameras, image_keys = tuple(str(c) for c in cameras), tuple(str(k) for k in image_keys)
         if len(cameras) != int(num_views):
             raise ValueError(f"the policy takes {num_views} views but {len(cameras)} cameras are configured "
                              f"{list(cameras)}: set cameras (and keys.images) to the policy's view order")
-        if len(image_keys) != len(cameras):
-            raise ValueError(f"keys.images has {len(image_keys)} keys {list(image_keys)} for {len(cameras)} cameras "
-                             f"{list(cameras)}: one request key per camera, in the same order")
-        every = [*image_keys, str(keys["state"]), str(keys["prompt"])]
-        if len(set(every)) != len(every) or RESET_KEY in every:
-            raise ValueError(f"request keys must be distinct and not {RESET_KEY!r}, got {every}")
+        cameras, image_keys, keys = check_keys(cameras, keys)
         if int(max_batch) < 1:
             raise ValueError(f"max_batch must be >= 1, got {max_batch}")
         return cls(cameras, image_keys, str(keys["state"]), str(keys["prompt"]),

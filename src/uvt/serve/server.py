@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from uvt.serve.protocol import (BAD_REQUEST, BUSY, DEFAULT_CAMERAS, PROTOCOL_VERSION, RESET_KEY, SERVER_ERROR,
-                                ObsSpec, Prepared, RequestError, pack, unpack)
+                                ObsSpec, Prepared, RequestError, check_keys, pack, unpack)
 
 log = logging.getLogger(__name__)
 SERVER_ERROR_CLOSE = 1011   # websocket close code "internal error", as openpi's server uses
@@ -344,13 +344,14 @@ def _health(connection, request):
 
 def serve_checkpoint(ckpt_path: str | Path, *, device: str = "auto", **kwargs) -> PolicyServer:
     """A server for a uvt checkpoint (``uvt.policy.load_policy``), on ``device`` (auto: cuda if any)."""
+    ckpt_path = Path(ckpt_path)
+    if not ckpt_path.is_file():
+        raise FileNotFoundError(f"checkpoint {ckpt_path} not found")
+    check_keys(kwargs.get("cameras", DEFAULT_CAMERAS), kwargs.get("keys"))   # config errors before the slow load
     import torch
 
     from uvt.policy.build import load_policy
 
-    ckpt_path = Path(ckpt_path)
-    if not ckpt_path.is_file():
-        raise FileNotFoundError(f"checkpoint {ckpt_path} not found")
     dev = ("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device
     policy = load_policy(ckpt_path).to(dev).eval()
     kwargs.setdefault("name", ckpt_path.name)
