@@ -4,6 +4,7 @@ keeps serving, dropped clients, the queue bound, concurrent clients, and a respo
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 import urllib.request
@@ -116,7 +117,8 @@ def test_client_dropping_mid_request_does_not_take_the_server_down(policy):
             ws.send(pack(obs))
             ws.send(pack(obs))
             time.sleep(0.1)
-            ws.socket.close()                               # abrupt: no closing handshake
+            ws.socket.shutdown(socket.SHUT_RDWR)            # abrupt: no closing handshake
+            ws.socket.close()
         time.sleep(1.5)
         client = WebsocketClientPolicy("127.0.0.1", s.port)
         np.testing.assert_allclose(client.infer(obs)["actions"], expected(policy, obs), atol=1e-6)
@@ -278,16 +280,17 @@ def test_remote_policy_retries_when_the_server_is_busy(policy):
         assert s.counters.refused_busy >= 1 and s.counters.served == 4   # refused at first, then served
         for g in got:
             np.testing.assert_allclose(g, want, atol=1e-6)
+        for x in remotes:
+            x.close()
+    with PolicyServer(Slow(policy, 2.0), port=0, max_queue=1) as s:
         r = RemotePolicy("127.0.0.1", s.port, busy_wait_s=0)          # no retry budget: the error surfaces
         blockers = [connect(s.url, max_size=None) for _ in range(2)]    # one running, one filling the queue
         for ws in blockers:
             ws.recv()
             ws.send(pack(openpi_obs(rng)))
-        time.sleep(0.1)
+        time.sleep(0.5)
         with pytest.raises(RemotePolicyError, match="busy") as e:
             r.predict_action(batch)
         assert e.value.kind == "busy"
-        for ws in blockers:
+        for ws in blockers + [r]:
             ws.close()
-        for x in remotes + [r]:
-            x.close()

@@ -250,8 +250,8 @@ class PolicyServer:
                           - timing["infer_ms"]}
                 if prev_total_ms is not None:
                     timing["prev_total_ms"] = prev_total_ms
+                self.counters.served += 1   # before the send: a client may read counters once it has the reply
                 await ws.send(pack({"actions": payload, "server_timing": timing}))
-                self.counters.served += 1
                 prev_total_ms = (time.monotonic() - t0) * 1e3
         except websockets.ConnectionClosed:
             if fut is not None and not fut.done():
