@@ -49,7 +49,8 @@ def tiny_checkpoint(path: Path) -> Path:
 
     d, p = 7, 9
     m = build_policy(conf("backbone", "tiny_paligemma"), conf("head", "regression"), conf("target", "action"),
-                     action_stats={"q01": [-1.0] * d, "q99": [1.0] * d}, proprio_stats={"q01": [-1.0] * p, "q99": [1.0] * p},
+                     action_stats={"q01": [-1.0] * d, "q99": [1.0] * d},
+                     proprio_stats={"q01": [-1.0] * p, "q99": [1.0] * p},
                      chunk=8, action_dim=d, proprio_dim=p, num_views=2, image_size=64, instructions=INSTR)
     torch.save({"hyper_parameters": dict(m.hparams), "state_dict": m.state_dict()}, path)
     return path
@@ -101,8 +102,8 @@ def as_batch(obs: dict, size: int) -> dict:
     from uvt.serve.protocol import resize_with_pad
 
     ims = np.stack([resize_with_pad(obs[k], size, size) for k in ("observation/image", "observation/wrist_image")])
-    return {"images": ims.transpose(0, 3, 1, 2)[None], "proprio": np.asarray(obs["observation/state"], np.float32)[None],
-            "instruction": [obs["prompt"]]}
+    return {"images": ims.transpose(0, 3, 1, 2)[None],
+            "proprio": np.asarray(obs["observation/state"], np.float32)[None], "instruction": [obs["prompt"]]}
 
 
 def latency(policy, port: int, obs_by_size: dict, size: int, rounds: int, per_round: int) -> dict:

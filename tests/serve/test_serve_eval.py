@@ -11,8 +11,8 @@ import time
 import numpy as np
 import pytest
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
-
 from serve_helpers import IMG, ROOT, as_policy_obs, openpi_obs
+
 from uvt.serve import PolicyServer, RemotePolicy
 
 
@@ -40,7 +40,7 @@ def test_remote_and_in_process_evaluations_give_the_same_actions(policy):
     from uvt.sim.vector_env import EnvSpec, VectorEnv
 
     venv = VectorEnv(0, EnvSpec(image_size=IMG))        # in-process env, built once for both runs
-    kw = dict(seed=1000, workers=venv, max_steps=8, execute_steps=2, image_size=None, progress=False)
+    kw = {"seed": 1000, "workers": venv, "max_steps": 8, "execute_steps": 2, "image_size": None, "progress": False}
     try:
         local = Recorder(policy)
         res_local = run(local, "Lift", 2, **kw)
@@ -92,15 +92,15 @@ def test_command_line_server_with_openpis_client(ckpt, policy):
         assert meta["keys"]["state"] == "state" and meta["instruction"]["default"] == "lift the red cube"
         obs = openpi_obs(np.random.default_rng(0))
         want = policy.predict_action(as_policy_obs(obs))[0]
-        sent = {"observation/image": obs["observation/image"], "observation/wrist_image": obs["observation/wrist_image"],
-                "state": obs["observation/state"]}                # no prompt: the default one
+        sent = {k: obs[k] for k in ("observation/image", "observation/wrist_image")}
+        sent["state"] = obs["observation/state"]            # and no prompt: the default one
         np.testing.assert_allclose(client.infer(sent)["actions"], want, atol=1e-6)
     finally:
         proc.terminate()
         proc.wait(30)
     # a key map that does not fit the policy fails at start-up, naming the fix
     bad = subprocess.run([sys.executable, "-m", "uvt.serve", f"ckpt_path={ckpt}", "keys.images=[image]"],
-                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+                         cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert bad.returncode != 0 and "keys.images has 1 keys ['image'] for 2 cameras" in bad.stderr
 
 
@@ -116,7 +116,7 @@ def test_eval_command_through_a_server(ckpt, tmp_path):
             out = tmp_path / name
             cmd = [sys.executable, str(ROOT / "eval.py"), *args, "eval=smoke", f"output_dir={out}",
                    "eval.max_steps=8", "eval.workers=0", "eval.progress=false", "eval.video=false"]
-            p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600)
+            p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600, check=False)
             assert p.returncode == 0, p.stderr[-3000:]
             outs[name] = (out / "results_episodes.csv").read_text()
         assert (tmp_path / "remote" / "server_metadata.json").is_file()

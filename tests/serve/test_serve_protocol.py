@@ -7,8 +7,8 @@ import msgpack
 import numpy as np
 import pytest
 from openpi_client import image_tools, msgpack_numpy
-
 from serve_helpers import IMG, P, openpi_obs
+
 from uvt.serve.protocol import ObsSpec, RequestError, pack, resize_with_pad, unpack
 
 

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from openpi_client import image_tools
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
+from serve_helpers import ACTION_STATS, IMG, INSTR, D, K, P, as_policy_obs, openpi_obs, tiny_policy
 from websockets.sync.client import connect
 
-from serve_helpers import ACTION_STATS, D, IMG, INSTR, K, P, as_policy_obs, openpi_obs, tiny_policy
 from uvt.serve import PolicyServer, RemotePolicy, RemotePolicyError
 from uvt.serve.protocol import pack, unpack
 
@@ -51,11 +51,13 @@ def test_openpi_client_gets_metadata_and_actions_in_robot_units(server, policy):
     meta = client.get_server_metadata()
     assert (meta["action_dim"], meta["action_chunk"], meta["state_dim"]) == (D, K, P)
     assert meta["image_size"] == [IMG, IMG] and meta["cameras"] == ["agentview", "robot0_eye_in_hand"]
-    assert meta["keys"] == {"images": {"agentview": "observation/image", "robot0_eye_in_hand": "observation/wrist_image"},
+    assert meta["keys"] == {"images": {"agentview": "observation/image",
+                                       "robot0_eye_in_hand": "observation/wrist_image"},
                             "state": "observation/state", "prompt": "prompt"}
     assert meta["instruction"]["key"] == "prompt" and meta["instruction"]["examples"] == INSTR
     assert {"lift", "red", "cube"} <= set(meta["instruction"]["vocabulary"])
-    assert meta["action_range"] == {"q01": pytest.approx(ACTION_STATS["q01"]), "q99": pytest.approx(ACTION_STATS["q99"])}
+    assert meta["action_range"] == {"q01": pytest.approx(ACTION_STATS["q01"]),
+                                    "q99": pytest.approx(ACTION_STATS["q99"])}
 
     rng = np.random.default_rng(1)
     for hw in [(224, 224), (480, 640), (IMG, IMG)]:        # any size: resized with pad on the server
@@ -167,7 +169,7 @@ def test_concurrent_clients_get_their_own_answers(server, policy):
             cl = WebsocketClientPolicy("127.0.0.1", server.port)
             for i, o in enumerate(obs[c]):
                 got[c][i] = cl.infer(o)["actions"]
-        except Exception as e:   # surfaced below
+        except Exception as e:  # noqa: BLE001 - surfaced below
             errors.append(e)
 
     threads = [threading.Thread(target=drive, args=(c,)) for c in range(clients)]
@@ -268,7 +270,7 @@ def test_remote_policy_retries_when_the_server_is_busy(policy):
         def drive(i):
             try:
                 got[i] = remotes[i].predict_action(batch)
-            except Exception as e:   # surfaced below
+            except Exception as e:  # noqa: BLE001 - surfaced below
                 errors.append(e)
 
         threads = [threading.Thread(target=drive, args=(i,)) for i in range(4)]

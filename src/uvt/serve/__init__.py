@@ -12,7 +12,7 @@ _NAMES = {"PolicyServer": "server", "serve_checkpoint": "server", "build_metadat
           "RemotePolicy": "client", "RemotePolicyError": "client", "evaluate_remote": "client",
           "ObsSpec": "protocol", "RequestError": "protocol", "pack": "protocol", "unpack": "protocol",
           "resize_with_pad": "protocol"}
-__all__ = sorted(_NAMES)
+__all__ = list(_NAMES)
 
 
 def __getattr__(name: str):

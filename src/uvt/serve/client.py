@@ -12,17 +12,15 @@ round trip per evaluation step instead of B. No torch import here.
 from __future__ import annotations
 
 import json
-import logging
+import os
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
 from uvt.serve.protocol import BUSY, RESET_KEY, error_kind, pack, unpack
-
-log = logging.getLogger(__name__)
 
 
 class RemotePolicyError(RuntimeError):
@@ -34,22 +32,28 @@ class RemotePolicyError(RuntimeError):
 
 
 class RemotePolicy:
-    """A connection to a uvt policy server at ``host:port`` (or a ``ws://`` / ``wss://`` URL as host).
+    """A connection to a uvt policy server at ``host:port``; as in openpi's client, host may be a
+    ``ws://`` or ``wss://`` URL (a TLS proxy) and the port, when given, is appended to it.
 
+    api_key: sent as ``Authorization: Api-Key <key>`` (openpi's client header) for a proxy that checks
+    it (default: the UVT_SERVE_API_KEY environment variable); the uvt server itself has no auth.
     timeout_s: longest wait for one reply. busy_wait_s: how long a request the server refused as
     busy (its queue was full) is retried, with backoff, before the error is raised.
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int | None = 8000, *, timeout_s: float = 120.0,
-                 busy_wait_s: float = 60.0, open_timeout_s: float = 10.0):
+    def __init__(self, host: str = "127.0.0.1", port: int | None = 8000, *, api_key: str | None = None,
+                 timeout_s: float = 120.0, busy_wait_s: float = 60.0, open_timeout_s: float = 10.0):
         from websockets.sync.client import connect
 
         self.url = host if host.startswith(("ws://", "wss://")) else f"ws://{host}"
-        if port is not None and not host.startswith(("ws://", "wss://")):
+        if port is not None:
             self.url += f":{int(port)}"
         self.timeout_s, self.busy_wait_s = float(timeout_s), float(busy_wait_s)
+        api_key = api_key or os.environ.get("UVT_SERVE_API_KEY")
+        headers = {"Authorization": f"Api-Key {api_key}"} if api_key else None
         try:
-            self._ws = connect(self.url, compression=None, max_size=None, open_timeout=open_timeout_s)
+            self._ws = connect(self.url, compression=None, max_size=None, open_timeout=open_timeout_s,
+                               additional_headers=headers)
         except (OSError, TimeoutError) as e:
             raise ConnectionError(f"no uvt policy server at {self.url} ({e}); start one with "
                                   f"`python -m uvt.serve ckpt_path=... port=...` (docs/serving.md)") from e
@@ -119,7 +123,7 @@ class RemotePolicy:
     def close(self) -> None:
         self._ws.close()
 
-    def __enter__(self) -> RemotePolicy:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:

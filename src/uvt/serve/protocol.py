@@ -91,7 +91,7 @@ def unpack(frame: bytes) -> Any:
         return msgpack.unpackb(frame, object_hook=_decode)
     except RequestError:
         raise
-    except Exception as e:   # msgpack raises several types (ExtraData, FormatError, ValueError, ...)
+    except Exception as e:  # noqa: BLE001 - msgpack raises several types (ExtraData, FormatError, ...)
         raise RequestError(f"frame is not a msgpack message ({type(e).__name__}: {e})") from None
 
 
@@ -133,7 +133,7 @@ def check_keys(cameras: Sequence[str], keys: Mapping | None) -> tuple[tuple[str,
         raise ValueError(f"keys must have exactly {sorted(DEFAULT_KEYS)}; unknown {unknown}, missing {missing}")
     image_keys = keys["images"]
     if isinstance(image_keys, str) or not isinstance(image_keys, Sequence):
-        raise ValueError(f"keys.images must be a list of request keys, one per camera, got {image_keys!r}")
+        raise TypeError(f"keys.images must be a list of request keys, one per camera, got {image_keys!r}")
     cameras, image_keys = tuple(str(c) for c in cameras), tuple(str(k) for k in image_keys)
     if len(image_keys) != len(cameras):
         raise ValueError(f"keys.images has {len(image_keys)} keys {list(image_keys)} for {len(cameras)} cameras "

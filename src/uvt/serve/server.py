@@ -20,12 +20,24 @@ import traceback
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
-from uvt.serve.protocol import (BAD_REQUEST, BUSY, DEFAULT_CAMERAS, PROTOCOL_VERSION, RESET_KEY, SERVER_ERROR,
-                                ObsSpec, Prepared, RequestError, check_keys, pack, unpack)
+from uvt.serve.protocol import (
+    BAD_REQUEST,
+    BUSY,
+    DEFAULT_CAMERAS,
+    PROTOCOL_VERSION,
+    RESET_KEY,
+    SERVER_ERROR,
+    ObsSpec,
+    Prepared,
+    RequestError,
+    check_keys,
+    pack,
+    unpack,
+)
 
 log = logging.getLogger(__name__)
 SERVER_ERROR_CLOSE = 1011   # websocket close code "internal error", as openpi's server uses
@@ -189,7 +201,7 @@ class PolicyServer:
                 b = len(it.req.proprio)
                 results.append(("ok", out[i:i + b] if it.req.batched else out[i]))
                 i += b
-        except Exception:
+        except Exception:  # noqa: BLE001 - every failure goes back to its clients, with its traceback
             tb = traceback.format_exc()
             log.error("inference failed:\n%s", tb)
             results = [("error", tb)] * len(items)
@@ -304,7 +316,7 @@ class PolicyServer:
         def target():
             try:
                 asyncio.run(self.serve())
-            except BaseException as e:   # surfaced by start()
+            except BaseException as e:  # noqa: BLE001 - surfaced by start()
                 self._error = e
                 self._ready.set()
 
@@ -324,7 +336,7 @@ class PolicyServer:
     def url(self) -> str:
         return f"ws://{self.host}:{self.port}"
 
-    def __enter__(self) -> PolicyServer:
+    def __enter__(self) -> Self:
         return self.start()
 
     def __exit__(self, *exc) -> None:
