@@ -296,3 +296,26 @@ def test_remote_policy_retries_when_the_server_is_busy(policy):
         assert e.value.kind == "busy"
         for ws in blockers + [r]:
             ws.close()
+
+
+def test_inference_failure_reaches_that_client_and_the_server_goes_on(policy):
+    class Flaky(Slow):
+        fail = True
+
+        def predict_action(self, obs):
+            if self.fail:
+                raise RuntimeError("CUDA out of memory (simulated)")
+            return self.policy.predict_action(obs)
+
+    flaky = Flaky(policy, 0.0)
+    obs = openpi_obs(np.random.default_rng(12))
+    with PolicyServer(flaky, port=0) as s:
+        client = WebsocketClientPolicy("127.0.0.1", s.port)
+        with pytest.raises(RuntimeError, match="server_error") as e:
+            client.infer(obs)
+        assert "CUDA out of memory (simulated)" in str(e.value)     # the traceback came with it
+        with pytest.raises(Exception, match="1011"):                # and that connection was closed
+            client.infer(obs)
+        flaky.fail = False
+        np.testing.assert_allclose(WebsocketClientPolicy("127.0.0.1", s.port).infer(obs)["actions"],
+                                   expected(policy, obs), atol=1e-6)

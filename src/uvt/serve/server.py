@@ -202,9 +202,7 @@ class PolicyServer:
                 results.append(("ok", out[i:i + b] if it.req.batched else out[i]))
                 i += b
         except Exception:  # noqa: BLE001 - every failure goes back to its clients, with its traceback
-            tb = traceback.format_exc()
-            log.error("inference failed:\n%s", tb)
-            results = [("error", tb)] * len(items)
+            results = [("error", traceback.format_exc())] * len(items)   # logged per client by _fail
         t1 = time.monotonic()
         self.counters.calls += 1
         for it, res in zip(items, results):
@@ -235,6 +233,9 @@ class PolicyServer:
                     log.warning("bad request from %s: %s", peer, e)
                     await ws.send(f"{BAD_REQUEST}: {e}")
                     continue
+                except Exception:  # noqa: BLE001 - a bug of ours on this input: tell the client, keep serving others
+                    await self._fail(ws, "reading the request failed", traceback.format_exc())
+                    return
                 if req is None:   # a reset
                     conn.generator = None
                     await ws.send(pack({"reset": True}))
@@ -254,9 +255,7 @@ class PolicyServer:
                     return
                 status, payload, timing = fut.result()
                 if status == "error":
-                    self.counters.server_errors += 1
-                    await ws.send(f"{SERVER_ERROR}: inference failed; the connection is closed.\n{payload}")
-                    await ws.close(SERVER_ERROR_CLOSE, "inference failed; traceback in the previous frame")
+                    await self._fail(ws, "inference failed", payload)
                     return
                 timing = {**timing, "prepare_ms": (time.monotonic() - t0) * 1e3 - timing["queue_ms"]
                           - timing["infer_ms"]}
@@ -272,6 +271,13 @@ class PolicyServer:
         finally:
             closed.cancel()
             log.info("connection from %s closed", peer)
+
+    async def _fail(self, ws, what: str, tb: str) -> None:
+        """openpi's server-error path: the traceback as a text frame, then close (1011)."""
+        self.counters.server_errors += 1
+        log.error("%s (%s):\n%s", what, ws.remote_address, tb)
+        await ws.send(f"{SERVER_ERROR}: {what}; the connection is closed.\n{tb}")
+        await ws.close(SERVER_ERROR_CLOSE, f"{what}; traceback in the previous frame")
 
     def _prepare(self, frame) -> Prepared | None:
         if isinstance(frame, str):
