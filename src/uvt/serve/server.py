@@ -14,6 +14,7 @@ import concurrent.futures
 import http
 import logging
 import queue
+import signal
 import threading
 import time
 import traceback
@@ -312,10 +313,16 @@ class PolicyServer:
             self._prep.shutdown(wait=False)
 
     def serve_forever(self) -> None:
-        try:
-            asyncio.run(self.serve())
-        except KeyboardInterrupt:
-            log.info("stopped")
+        """Serve in this (main) thread until Ctrl-C or SIGTERM, then close the connections cleanly."""
+        async def main():
+            loop = asyncio.get_running_loop()
+            task = asyncio.ensure_future(self.serve())
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, lambda: self._stop.set() if self._stop else task.cancel())
+            await task
+
+        asyncio.run(main())
+        log.info("stopped")
 
     def start(self, timeout_s: float = 30.0) -> PolicyServer:
         """Serve from a background thread (tests, benchmarks); returns once the port is bound."""
