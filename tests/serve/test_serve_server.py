@@ -319,3 +319,14 @@ def test_inference_failure_reaches_that_client_and_the_server_goes_on(policy):
         flaky.fail = False
         np.testing.assert_allclose(WebsocketClientPolicy("127.0.0.1", s.port).infer(obs)["actions"],
                                    expected(policy, obs), atol=1e-6)
+
+
+def test_bad_server_settings_fail_at_start_up(policy, tmp_path):
+    from uvt.serve import serve_checkpoint
+
+    with pytest.raises(ValueError, match="max_queue must be a positive integer, got 0"):
+        PolicyServer(policy, max_queue=0)
+    with pytest.raises(TypeError, match="has no 'image_hw'"):
+        PolicyServer(object())
+    with pytest.raises(FileNotFoundError, match="not found"):
+        serve_checkpoint(tmp_path / "missing.ckpt")

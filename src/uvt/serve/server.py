@@ -110,6 +110,13 @@ def build_metadata(policy: Any, spec: ObsSpec, *, instructions: Sequence[str] | 
     return meta
 
 
+def check_limits(max_queue: int, max_batch: int, max_message_mb: float) -> None:
+    for name, v in (("max_queue", max_queue), ("max_batch", max_batch), ("max_message_mb", max_message_mb)):
+        if not float(v) > 0 or (name != "max_message_mb" and int(v) != v):
+            raise ValueError(f"{name} must be a positive {'number' if name == 'max_message_mb' else 'integer'}, "
+                             f"got {v!r}")
+
+
 class PolicyServer:
     """Serve ``policy`` (a ``VLAModule``, or anything with ``predict_action``, ``chunk``,
     ``action_dim``, ``proprio_dim``, ``num_views``, ``image_hw``) over openpi's websocket protocol.
@@ -130,10 +137,7 @@ class PolicyServer:
             if not hasattr(policy, attr):
                 raise TypeError(f"{type(policy).__name__} has no {attr!r}: serve a uvt VLAModule "
                                 f"(uvt.policy.load_policy) or an object with the same attributes")
-        if int(max_queue) < 1:
-            raise ValueError(f"max_queue must be >= 1, got {max_queue}")
-        if float(max_message_mb) <= 0:
-            raise ValueError(f"max_message_mb must be > 0, got {max_message_mb}")
+        check_limits(max_queue, max_batch, max_message_mb)
         self.policy = policy
         self.host, self.port = str(host), int(port)
         self.spec = ObsSpec.build(num_views=policy.num_views, image_hw=policy.image_hw,
@@ -372,7 +376,9 @@ def serve_checkpoint(ckpt_path: str | Path, *, device: str = "auto", **kwargs) -
     ckpt_path = Path(ckpt_path)
     if not ckpt_path.is_file():
         raise FileNotFoundError(f"checkpoint {ckpt_path} not found")
-    check_keys(kwargs.get("cameras", DEFAULT_CAMERAS), kwargs.get("keys"))   # config errors before the slow load
+    # config errors before the slow load
+    check_keys(kwargs.get("cameras", DEFAULT_CAMERAS), kwargs.get("keys"))
+    check_limits(kwargs.get("max_queue", 8), kwargs.get("max_batch", 32), kwargs.get("max_message_mb", 32.0))
     import torch
 
     from uvt.policy.build import load_policy
