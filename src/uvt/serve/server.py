@@ -133,10 +133,11 @@ class PolicyServer:
                  default_prompt: str | None = None, instructions: Sequence[str] | None = None,
                  max_queue: int = 8, max_batch: int = 32, merge_requests: bool = False,
                  max_message_mb: float = 32.0, name: str | None = None):
-        for attr in ("predict_action", "chunk", "action_dim", "proprio_dim", "num_views", "image_hw"):
-            if not hasattr(policy, attr):
-                raise TypeError(f"{type(policy).__name__} has no {attr!r}: serve a uvt VLAModule "
-                                f"(uvt.policy.load_policy) or an object with the same attributes")
+        missing = [a for a in ("predict_action", "chunk", "action_dim", "proprio_dim", "num_views", "image_hw")
+                   if not hasattr(policy, a)]
+        if missing:
+            raise TypeError(f"{type(policy).__name__} has no {missing}: serve a uvt VLAModule "
+                            f"(uvt.policy.load_policy) or an object with the same attributes")
         check_limits(max_queue, max_batch, max_message_mb)
         self.policy = policy
         self.host, self.port = str(host), int(port)
