@@ -34,6 +34,18 @@ class DescribedPolicy(Policy, Protocol):
     num_views: int
 
 
+@runtime_checkable
+class ServedPolicy(DescribedPolicy, Protocol):
+    """What the policy server also needs to describe a policy to its clients (``uvt.serve``)."""
+
+    chunk: int
+    action_dim: int
+    proprio_dim: int
+
+
+SERVED_ATTRIBUTES = ("reset", "predict_action", "image_hw", "num_views", "chunk", "action_dim", "proprio_dim")
+
+
 def is_policy(obj: Any) -> bool:
     """A policy object (not a class that happens to define the methods)."""
     return isinstance(obj, Policy) and not isinstance(obj, type)

@@ -25,6 +25,7 @@ from typing import Any, Self
 
 import numpy as np
 
+from uvt.core.protocols import SERVED_ATTRIBUTES, ServedPolicy
 from uvt.serve.protocol import (
     BAD_REQUEST,
     BUSY,
@@ -133,11 +134,10 @@ class PolicyServer:
                  default_prompt: str | None = None, instructions: Sequence[str] | None = None,
                  max_queue: int = 8, max_batch: int = 32, merge_requests: bool = False,
                  max_message_mb: float = 32.0, name: str | None = None):
-        missing = [a for a in ("predict_action", "chunk", "action_dim", "proprio_dim", "num_views", "image_hw")
-                   if not hasattr(policy, a)]
-        if missing:
-            raise TypeError(f"{type(policy).__name__} has no {missing}: serve a uvt VLAModule "
-                            f"(uvt.policy.load_policy) or an object with the same attributes")
+        if not isinstance(policy, ServedPolicy):
+            missing = [a for a in SERVED_ATTRIBUTES if not hasattr(policy, a)]
+            raise TypeError(f"{type(policy).__name__} has no {missing} of uvt.core.protocols.ServedPolicy: serve a "
+                            f"uvt VLAModule (uvt.policy.load_policy) or an object with the same attributes")
         check_limits(max_queue, max_batch, max_message_mb)
         self.policy = policy
         self.host, self.port = str(host), int(port)

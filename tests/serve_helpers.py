@@ -11,7 +11,7 @@ import yaml
 
 from uvt.policy import build_policy
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 K, D, P, IMG = 4, 7, 9, 32            # Lift's action and proprio widths, so the eval test can use it
 INSTR = ["lift the red cube", "open the door", "put the can in its bin"]
 # Non-trivial robot-unit ranges, so actions left in normalised units would be caught.
