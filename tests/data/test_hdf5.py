@@ -139,10 +139,12 @@ KILL_SCRIPT = textwrap.dedent("""
     import os, signal, sys
     import h5py, numpy as np
     sys.path.insert(0, {tests!r})
-    from test_data_hdf5 import demo_arrays, _writer
+    from helpers import demo_arrays
     from pathlib import Path
+    from uvt.data.hdf5 import DemoWriter
     rng = np.random.default_rng(0)
-    w = _writer(Path({path!r}))
+    w = DemoWriter(Path({path!r}), task="Lift", suite="single_arm", instruction="lift the cube",
+                   env_args={{"env_name": "Lift"}})
     w.add_demo(0, **demo_arrays(4, rng))
     w.add_failure(1, seed=5)
     w.add_demo(2, **demo_arrays(6, rng))
@@ -159,7 +161,7 @@ KILL_SCRIPT = textwrap.dedent("""
 
 def test_killed_write_drops_the_half_demo_on_resume(tmp_path):
     path = tmp_path / "Lift.hdf5"
-    script = KILL_SCRIPT.format(tests=str(Path(__file__).parent), path=str(path))
+    script = KILL_SCRIPT.format(tests=str(Path(__file__).parents[1]), path=str(path))
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert proc.returncode == -9, proc.stderr
     part = Path(str(path) + ".part")

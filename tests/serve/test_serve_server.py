@@ -290,7 +290,9 @@ def test_remote_policy_retries_when_the_server_is_busy(policy):
         for ws in blockers:
             ws.recv()
             ws.send(pack(openpi_obs(rng)))
-        time.sleep(0.5)
+        deadline = time.monotonic() + 30   # until one runs and one waits (a loaded machine takes a while)
+        while not s._queue.full() and time.monotonic() < deadline:
+            time.sleep(0.05)
         with pytest.raises(RemotePolicyError, match="busy") as e:
             r.predict_action(batch)
         assert e.value.kind == "busy"

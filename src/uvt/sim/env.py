@@ -188,6 +188,9 @@ class SimEnv:
         if not self.cameras:
             return np.zeros((0, 3, self.image_size, self.image_size), dtype=np.uint8)
         sim, n = self.raw.sim, self.image_size
+        # robosuite never makes an env's GL context current before rendering: with several envs in one
+        # process (an env worker holds one per task) the last one built would draw every scene
+        sim._render_context_offscreen.gl_ctx.make_current()
         # MuJoCo's buffer is bottom-up: [::-1] is the opencv convention robosuite applies
         views = [sim.render(camera_name=c, width=n, height=n, depth=False)[::-1] for c in self.cameras]
         images = np.stack(views)
@@ -214,7 +217,9 @@ class SimEnv:
         self.raw.sim.forward()
 
     def model_xml(self) -> str:
-        return self.raw.sim.model.get_xml()
+        # this env's own MJCF (sim.model.get_xml() saves MuJoCo's *last compiled* model: another env's
+        # when several live in one process)
+        return self.raw.model.get_xml()
 
     def check_success(self) -> bool:
         return bool(self.task.success(self.raw))
