@@ -21,7 +21,7 @@ so that load on a shared machine hits all of them alike (ratios are what to read
 plus a physics-only env (no renderer) per scene. Reported per mode: median seconds per step, env build
 seconds, mesh triangles one camera pass draws. Every step checks that qpos is bit-identical across all
 modes (render settings and visual meshes must not touch physics). Images: every ``--every``-th step,
-mean absolute difference (0-255), PSNR and SSIM of each camera against ``fast`` (and ``standard`` vs
+mean absolute difference (0-255), PSNR, SSIM and the share of pixels off by more than 64 levels, of each camera against ``fast`` (and ``standard`` vs
 ``fast`` for scale). A side-by-side PNG (fast | lite | 4x |diff|) per scene goes to ``--png-dir``.
 ``--breakdown`` adds per-camera render milliseconds for each of robosuite's costly flags alone.
 
@@ -75,6 +75,13 @@ def mad(a: np.ndarray, b: np.ndarray) -> float:
 def psnr(a: np.ndarray, b: np.ndarray) -> float:
     mse = float(((a.astype(np.float64) - b.astype(np.float64)) ** 2).mean())
     return math.inf if mse == 0 else 10.0 * math.log10(255.0 ** 2 / mse)
+
+
+def frac_off(a: np.ndarray, b: np.ndarray, level: int = 64) -> float:
+    """Fraction of pixels with some channel off by more than ``level``: a moved or missing object
+    shows up here even when it is too small to move the mean."""
+    d = np.abs(a.astype(np.int16) - b.astype(np.int16)).max(axis=-1)
+    return float((d > level).mean())
 
 
 def ssim(a: np.ndarray, b: np.ndarray) -> float:
@@ -153,7 +160,7 @@ def run_scene(suite: str, task: int, sizes: list[int], steps: int, every: int, a
         obs, dts = {}, {m: [] for m in modes}
         for m, env in envs.items():
             obs[m] = lite.reset_to_init(env, init[0])  # seeded: LIBERO re-places fixtures on reset
-        metrics = {f"{a}_vs_fast": {c: {"mad": [], "psnr": [], "ssim": []} for c in CAMERAS}
+        metrics = {f"{a}_vs_fast": {c: {"mad": [], "psnr": [], "ssim": [], "off64": []} for c in CAMERAS}
                    for a in (*assets, "standard")}
         pair = {}
         for i, a in enumerate(acts):
@@ -175,6 +182,7 @@ def run_scene(suite: str, task: int, sizes: list[int], steps: int, every: int, a
                         metrics[key][c]["mad"].append(mad(ia, ib))
                         metrics[key][c]["psnr"].append(psnr(ia, ib))
                         metrics[key][c]["ssim"].append(ssim(ia, ib))
+                        metrics[key][c]["off64"].append(frac_off(ia, ib))
             if i == steps // 2:
                 pair = {m: {c: obs[m][f"{c}_image"].copy() for c in CAMERAS} for m in ("fast", first)}
                 pair["lite_name"] = first
@@ -187,6 +195,7 @@ def run_scene(suite: str, task: int, sizes: list[int], steps: int, every: int, a
             summary[key] = {c: {"mad_mean": float(np.mean(v["mad"])), "mad_max": float(np.max(v["mad"])),
                                 "psnr_mean": _finite_mean(v["psnr"]), "psnr_min": _finite(min(v["psnr"])),
                                 "ssim_mean": float(np.mean(v["ssim"])), "ssim_min": float(np.min(v["ssim"])),
+                                "off64_mean": float(np.mean(v["off64"])), "off64_max": float(np.max(v["off64"])),
                                 "n_states": len(v["mad"])} for c, v in per_cam.items()}
         res["sizes"][str(size)] = {"modes": row, "images": summary}
         if breakdown:
@@ -221,7 +230,7 @@ def save_pair(pair: dict, path: Path) -> None:
     cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
-def render_breakdown(fast_env, lite_env, size: int, reps: int = 7) -> dict:
+def render_breakdown(fast_env, lite_env, size: int, reps: int = 15) -> dict:
     """Per-camera render ms (median, interleaved) with each of robosuite's costly settings alone."""
     import mujoco
 
@@ -275,8 +284,8 @@ def table(results: list[dict]) -> str:
         lines.append(f"| {name} | - | physics only | 0 | 0 | {r['physics_step_s']:.3f} | "
                      f"{r['sizes'][next(iter(r['sizes']))]['modes']['fast']['step_s'] / r['physics_step_s']:.2f} | "
                      f"{r['physics_build_s']:.1f} |")
-    lines += ["", "| scene | px | pair | camera | MAD mean (max) | PSNR dB mean (min) | SSIM mean (min) |",
-              "|---|---|---|---|---|---|---|"]
+    lines += ["", "| scene | px | pair | camera | MAD mean (max) | PSNR dB mean (min) | SSIM mean (min) "
+              "| % px off >64 mean (max) |", "|---|---|---|---|---|---|---|---|"]
     for r in results:
         for size, s in r["sizes"].items():
             for pair, cams in s["images"].items():
@@ -285,7 +294,8 @@ def table(results: list[dict]) -> str:
                     pm = "inf" if v["psnr_min"] is None else f"{v['psnr_min']:.1f}"
                     lines.append(f"| {r['suite']}:{r['task']} | {size} | {pair.replace('_vs_', ' vs ')} | {c} | "
                                  f"{v['mad_mean']:.2f} ({v['mad_max']:.2f}) | {p} ({pm}) | "
-                                 f"{v['ssim_mean']:.4f} ({v['ssim_min']:.4f}) |")
+                                 f"{v['ssim_mean']:.4f} ({v['ssim_min']:.4f}) | "
+                                 f"{100 * v['off64_mean']:.2f} ({100 * v['off64_max']:.2f}) |")
     return "\n".join(lines)
 
 
