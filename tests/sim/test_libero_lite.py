@@ -21,7 +21,7 @@ import pytest
 
 pytest.importorskip("meshoptimizer")
 
-from uvt.sim.libero import lite  # noqa: E402
+from uvt.sim.libero import lite
 
 SRC = Path(lite.__file__).resolve().parents[3]  # .../src, for subprocesses
 
@@ -119,13 +119,15 @@ def test_mesh_formats_round_trip(tmp_path):
 
 
 def test_decimate_keeps_original_vertices_and_uvs():
-    m = lite._weld(*(lambda s: (s.pos, s.uv, s.faces))(uv_sphere()))
+    s = uv_sphere()
+    m = lite._weld(s.pos, s.uv, s.faces)
     out = lite.decimate(m, lite.LiteSettings(face_ratio=0.1, min_faces=100, max_error=0.05))
     assert 0 < len(out.faces) <= 0.15 * len(m.faces)
     # meshoptimizer collapses onto existing vertices: every (pos, uv) pair is an original one
     orig = {tuple(r) for r in np.hstack([m.pos, m.uv]).tolist()}
     assert all(tuple(r) in orig for r in np.hstack([out.pos, out.uv]).tolist())
-    small = lite._weld(*(lambda s: (s.pos, s.uv, s.faces))(uv_sphere(6, 8)))
+    t = uv_sphere(6, 8)
+    small = lite._weld(t.pos, t.uv, t.faces)
     assert lite.decimate(small, lite.LiteSettings(min_faces=500)) is small  # below min_faces: untouched
 
 
@@ -141,6 +143,14 @@ def test_scan_only_visual_only_meshes_are_decimatable(tmp_path):
     obj = (root / "stable_scanned_objects" / "ball").resolve()
     assert scan.decimatable() == {obj / "visual" / "ball_vis.msh": True}  # textured use: uvs kept
     assert obj / "ball_col.stl" in scan.other and obj / "visual" / "shared.msh" in scan.other
+
+
+def test_scan_leaves_alone_a_mesh_name_used_from_another_file(tmp_path):
+    root = make_tree(tmp_path / "src")
+    # a file using "ball_vis" for collision without defining it (as an <include> would): unknowable
+    (root / "scenes" / "uses.xml").write_text('<mujoco><worldbody><geom type="mesh" mesh="ball_vis"/>'
+                                               '</worldbody></mujoco>\n')
+    assert lite.scan_tree(root).decimatable() == {}
 
 
 def test_build_decimates_visual_meshes_only_and_leaves_sources_alone(tmp_path):
@@ -212,7 +222,7 @@ def _libero_ready() -> bool:
 
         lite.libero_asset_root()
         return True
-    except Exception:
+    except (ImportError, FileNotFoundError):
         return False
 
 

@@ -17,7 +17,7 @@ LIBERO (and robosuite's robot models) at that copy for the current process. Noth
 Use::
 
     from uvt.sim.libero import lite
-    assets = lite.build_lite_assets()          # cached; first call ~1 min
+    assets = lite.build_lite_assets()          # cached; the first build takes ~15 s
     with lite.lite_assets(assets):             # envs built inside use the lite tree
         env = OffScreenRenderEnv(bddl_file_name=..., hard_reset=False)
 
@@ -229,10 +229,13 @@ def _package_libero_root() -> Path:
 def patch_on_the_ground_panda() -> None:
     """rpent-libero 0.2.0's ``OnTheGroundPanda.default_base`` is None, which robosuite 1.5 cannot
     build (floor scenes: libero_goal/10/90 kitchens). Give it robosuite's NullMount, in memory."""
+    import inspect
+
     from libero.libero.envs.robots import on_the_ground_panda as otg
 
     cls = otg.OnTheGroundPanda
-    if cls.default_base.fget(None) is None:
+    attr = inspect.getattr_static(cls, "default_base")
+    if isinstance(attr, property) and attr.fget(None) is None:  # leave any other fix in place
         cls.default_base = property(lambda self: "NullMount")
 
 
@@ -419,9 +422,14 @@ class Scan:
     visual: dict[Path, bool] = dataclasses.field(default_factory=dict)
     other: set[Path] = dataclasses.field(default_factory=set)
     xml_errors: list[str] = dataclasses.field(default_factory=list)
+    names: dict[Path, set[str]] = dataclasses.field(default_factory=dict)  # file -> mesh names it has
+    unresolved: set[str] = dataclasses.field(default_factory=set)  # names geoms use but their XML lacks
 
     def decimatable(self) -> dict[Path, bool]:
-        return {p: t for p, t in self.visual.items() if p not in self.other and p.suffix.lower() in MESH_EXTS}
+        # A name used by a geom in another file (an <include>, a merge) could be a collision use we
+        # cannot see: such meshes are left alone.
+        return {p: t for p, t in self.visual.items() if p not in self.other and p.suffix.lower() in MESH_EXTS
+                and not (self.names.get(p, set()) & self.unresolved)}
 
 
 _GEOM_DEFAULTS = {"contype": "1", "conaffinity": "1", "group": "0"}
@@ -462,7 +470,9 @@ def scan_xml(xml: Path, scan: Scan) -> None:
     for m in root.iter("mesh"):
         if m.get("file"):
             p = (folder / m.get("file")).resolve()
-            meshes[m.get("name") or Path(m.get("file")).stem] = p
+            name = m.get("name") or Path(m.get("file")).stem
+            meshes[name] = p
+            scan.names.setdefault(p, set()).add(name)
     textured = {mat.get("name"): bool(mat.get("texture")) for mat in root.iter("material")}
     classes = _class_table(root)
     for d in root.iter("default"):
@@ -480,7 +490,8 @@ def scan_xml(xml: Path, scan: Scan) -> None:
                          **classes.get(child.get("class", childclass), {}), **child.attrib}
                 path = meshes.get(attrs["mesh"])
                 if path is None:
-                    continue  # a mesh defined elsewhere: its own XML classifies it
+                    scan.unresolved.add(attrs["mesh"])
+                    continue
                 visual = attrs["contype"] == "0" and attrs["conaffinity"] == "0" and int(attrs["group"]) >= 1
                 if visual:
                     scan.visual[path] = scan.visual.get(path, False) or textured.get(attrs.get("material"), False)
@@ -551,7 +562,7 @@ def _mujoco_loads(path: Path) -> bool:
     try:
         mujoco.MjModel.from_xml_string(xml)
         return True
-    except Exception:
+    except ValueError:  # MuJoCo's compile errors
         return False
 
 
@@ -618,15 +629,20 @@ def _transform_tree(src_root: Path, dst_root: Path, scan: Scan, settings: LiteSe
 
 def lite_key(settings: LiteSettings, libero_tree: Path, robosuite_tree: Path | None) -> str:
     """Cache key: settings, transform version, meshoptimizer version and the source trees' identity."""
-    from importlib.metadata import version
+    from importlib.metadata import PackageNotFoundError, version
 
     from uvt.cache import stage_key
+
+    try:
+        mo_version = version("meshoptimizer")
+    except PackageNotFoundError:
+        raise ImportError("LIBERO lite mode needs meshoptimizer: pip install 'meshoptimizer==0.2.30a0'") from None
 
     def fp(root: Path, xmls=None):
         scan = scan_tree(root, xmls)
         return _tree_fingerprint(root, [p for p in scan.decimatable() if p.is_file()])
 
-    cfg = {"settings": settings.as_dict(), "meshoptimizer": version("meshoptimizer"),
+    cfg = {"settings": settings.as_dict(), "meshoptimizer": mo_version,
            "libero": {"root": str(libero_tree), "fp": fp(libero_tree)}}
     if settings.texture_max is not None:
         cfg["libero"]["images"] = _tree_fingerprint(
@@ -702,7 +718,7 @@ def build_lite_assets(settings: LiteSettings = LiteSettings(), *, cache_root: st
     cache.clean_partial()
     meta = {"settings": settings.as_dict(), "libero_tree": str(lt), "robosuite_tree": str(rt) if rt else None,
             "lite_version": LITE_VERSION}
-    art, hit = cached_stage(cache, STAGE, key, build, meta=meta, force=force)
+    art, _ = cached_stage(cache, STAGE, key, build, meta=meta, force=force)
     return _as_lite(art.path, settings)
 
 
