@@ -229,10 +229,10 @@ def _libero_ready() -> bool:
 libero_only = pytest.mark.skipif(not _libero_ready(), reason="LIBERO (rpent-libero) or its assets not installed")
 
 # Thresholds, from docs/libero_render.md (libero_spatial:0, 64 px, 20 states): lite vs standard
-# assets has MAD <= 2.1, SSIM >= 0.966 and <= 0.3% of pixels off by more than 64 levels per camera,
+# assets has MAD <= 2.14, SSIM >= 0.966 and <= 0.44% of pixels off by more than 64 levels per camera,
 # while fast_render itself (our default today) moves the image by MAD up to 5 (SSIM 0.87) from
-# robosuite's render. A different init state of the same scene (objects a few cm apart) gives
-# MAD 3.4, SSIM 0.88 and 1.8% such pixels on agentview; the test checks that this control fails the
+# robosuite's render. Another init state of the same scene (objects a few cm apart) gives MAD 3.15,
+# SSIM 0.885 and 1.7% such pixels on agentview; the test checks that this control fails the
 # thresholds, so they are not blind to a moved or missing object.
 MAX_MAD, MIN_SSIM, MAX_OFF64 = 3.0, 0.93, 0.01
 
