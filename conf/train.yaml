@@ -39,3 +39,4 @@ eval:                      # evaluation scenes match the collected data
   suite: ${data.suite}
   tasks: ${data.tasks}
   cameras: ${data.cameras}
+  render_mode: ${data.render_mode}

@@ -15,3 +15,4 @@ batch_size: 32
 num_workers: 0              # DataLoader workers (samples are in memory; 0 is fast on CPU)
 key_map: null               # null = robomimic names (arms detected from robot<i>_eef_pos)
 feature_map: null           # format=lerobot: null = observation.images.<camera>, observation.state, action; or a dict (docs/data.md#lerobot)
+render_mode: standard       # standard | lite (LIBERO scenes only: decimated meshes, docs/libero.md)

@@ -19,3 +19,4 @@ num_workers: 0
 key_map: null               # null = robomimic names (our demos); libero for LIBERO's own files
 feature_map: null
 render: replay              # experts step physics-only; frames rendered from the saved states afterwards, in parallel
+render_mode: standard       # standard | lite: decimated visual meshes, 2.5-4x faster CPU rendering (docs/libero.md)

@@ -15,6 +15,7 @@ ensemble_decay: 0.01       # ACT's m in exp(-m * i), i = 0 for the oldest predic
 image_size: null           # rendered H = W; null = the policy's (a mismatch fails)
 cameras: [agentview, robot0_eye_in_hand]   # the policy's view order
 controller: OSC_POSE
+render_mode: standard      # standard | lite (LIBERO only; a training run takes data.render_mode)
 perturbations: null        # null = unperturbed; see perturbed.yaml
 video: true                # mp4 of trial 0 of every task (agentview)
 episode_timeout_s: 600     # worker time per episode before a hung worker is killed (worker_timeout)

@@ -186,7 +186,7 @@ def run(policy: Any, suite_or_tasks: str | TaskSpec | Sequence[str | TaskSpec], 
         temporal_ensemble: bool = False, ensemble_decay: float = ACT_DECAY, image_size: int | None = 64,
         cameras: Sequence[str] = DEFAULT_CAMERAS, perturbation: Any = None, video_dir: str | Path | None = None,
         episode_timeout_s: float = 600.0, progress: bool = True, env_seed: int = 0,
-        controller: str = "OSC_POSE") -> EvalResults:
+        controller: str = "OSC_POSE", render_mode: str = "standard") -> EvalResults:
     """Evaluate ``policy`` on ``trials_per_task`` episodes of every task (and every perturbation).
 
     policy: a policy object (``reset``, ``predict_action``), ``"expert"``, or a picklable
@@ -225,7 +225,8 @@ def run(policy: Any, suite_or_tasks: str | TaskSpec | Sequence[str | TaskSpec], 
     if parent_policy is not None:
         check_policy_io(parent_policy, image_size, cameras)
     decay = (float(ensemble_decay) if temporal_ensemble else None)
-    spec = EnvSpec(image_size=image_size, cameras=cameras, controller=controller, env_seed=int(env_seed))
+    spec = EnvSpec(image_size=image_size, cameras=cameras, controller=controller, env_seed=int(env_seed),
+                   render_mode=str(render_mode))
     if isinstance(workers, VectorEnv) and workers.spec != spec:
         raise ValueError(f"the VectorEnv passed as workers builds {workers.spec}, this run needs {spec}")
     if workers is None:
@@ -395,7 +396,7 @@ def _progress(total: int, enabled: bool):
 # -- config glue -------------------------------------------------------------------------------------
 RUN_KEYS = ("suite", "tasks", "trials_per_task", "seed", "workers", "max_steps", "execute_steps",
             "temporal_ensemble", "ensemble_decay", "image_size", "cameras", "env_seed", "controller",
-            "perturbations", "video", "episode_timeout_s", "progress")
+            "perturbations", "video", "episode_timeout_s", "progress", "render_mode")
 CALLBACK_KEYS = ("enabled", "name", "every_steps", "at_end", "fast_dev_max_steps")
 
 
@@ -431,7 +432,7 @@ def run_kwargs(cfg: Mapping) -> dict:
     if "image_size" in cfg and cfg["image_size"] is None:
         kw["image_size"] = None
     for k, cast in (("temporal_ensemble", bool), ("ensemble_decay", float), ("episode_timeout_s", float),
-                    ("progress", bool), ("controller", str)):
+                    ("progress", bool), ("controller", str), ("render_mode", str)):
         if cfg.get(k) is not None:
             kw[k] = cast(cfg[k])
     if cfg.get("cameras") is not None:

@@ -10,7 +10,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from uvt.pipeline.cache import ArtifactCache
+from uvt.core.cache import ArtifactCache
 
 STAGE_ORDER = ("demos", "lam", "codes", "mvae", "targets", "policy")
 

@@ -1,7 +1,7 @@
 """The stage graph: demos -> lam -> codes -> mvae -> targets -> policy (+ eval).
 
 A ``Stage`` is data: its upstream stages, the config subtree that keys it, a builder and whether it is
-content-cached. Cached stages (``uvt.pipeline.stages``) are built once per key under ``uvt.pipeline.cache``
+content-cached. Cached stages (``uvt.pipeline.stages``) are built once per key under ``uvt.core.cache``
 and reused by every run that needs them, so a multirun ablation never retrains the LAM or the MVAE. The
 policy (``uvt.pipeline.policy``) is the job itself: uncached, built inside the run directory, resumable
 from its own checkpoints. ``run(cfg)`` takes the composed config as plain values and writes
@@ -23,7 +23,7 @@ from uvt.core.fileio import write_json_atomic
 from uvt.core.runfiles import METRICS_FILE
 from uvt.pipeline import trainer as T
 from uvt.pipeline.base import STAGE_ORDER, Context, Stage, StageResult
-from uvt.pipeline.cache import ArtifactCache, cached_stage
+from uvt.core.cache import ArtifactCache, cached_stage
 from uvt.pipeline.checks import check_paths
 from uvt.pipeline.policy import POLICY_STAGE
 from uvt.pipeline.stages import CACHED_STAGES

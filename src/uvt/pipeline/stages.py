@@ -29,7 +29,10 @@ DEMO_KEYS = ("suite", "tasks", "demos_per_task", "image_size", "cameras", "seed"
 
 def demos_config(cfg: DictConfig) -> dict:
     d = to_plain(cfg.data)
-    return {k: d.get(k) for k in DEMO_KEYS}
+    out = {k: d.get(k) for k in DEMO_KEYS}
+    if d.get("render_mode", "standard") != "standard":   # other frames; standard keeps the keys it always had
+        out["render_mode"] = d["render_mode"]
+    return out
 
 
 def external_demos_key(demos_dir: str) -> str:
@@ -48,7 +51,8 @@ def build_demos(cfg: DictConfig, out: Path) -> dict:
     paths = collect_suite(d["suite"], out, tasks=d.get("tasks"), demos_per_task=int(d["demos_per_task"]),
                           image_size=int(d["image_size"]), cameras=tuple(d["cameras"]), seed=int(d["seed"]),
                           workers=d.get("workers"), train_fraction=float(d["train_fraction"]),
-                          render=str(d.get("render") or "inline"))
+                          render=str(d.get("render") or "inline"),
+                          render_mode=str(d.get("render_mode") or "standard"))
     from uvt.data.hdf5 import validate_file
     from uvt.data.keymap import make_key_map
 

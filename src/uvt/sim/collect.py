@@ -52,13 +52,13 @@ _WORKER_RENDERS = True
 
 
 def _init_worker(task: str | TaskSpec, image_size: int, cameras: tuple[str, ...], controller: str, seed: int,
-                 render: bool = True) -> None:
+                 render: bool = True, render_mode: str = "standard") -> None:
     global _WORKER_ENV, _WORKER_RENDERS
     from uvt.sim.env import make_env
 
     # every worker builds the same model (construction seed), so an attempt's episode depends on its seed only
     _WORKER_ENV = make_env(task, image_size=image_size, cameras=cameras, render=render, controller=controller,
-                           seed=seed)
+                           seed=seed, render_mode=render_mode if render else "standard")
     _WORKER_RENDERS = render
 
 
@@ -116,13 +116,14 @@ def _render_shard(attempt: int, shard: str) -> tuple[int, dict[str, np.ndarray]]
 
 
 def render_frames(writer, spec: TaskSpec, image_size: int, cameras: tuple[str, ...], controller: str, seed: int,
-                  workers: int, progress: bool = True) -> int:
+                  workers: int, progress: bool = True, render_mode: str = "standard") -> int:
     """Render the frames of every demo of ``writer`` recorded without them; returns how many. Killed,
     it resumes with the demos still missing frames (each is written atomically)."""
     todo = writer.frames_missing()
     if not todo:
         return 0
-    init_args = (spec.name if _registered(spec) else spec, int(image_size), tuple(cameras), controller, int(seed), True)
+    init_args = (spec.name if _registered(spec) else spec, int(image_size), tuple(cameras), controller, int(seed), True,
+                 render_mode)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -170,7 +171,8 @@ def _check_existing(path: Path, env_args: dict, demos_per_task: int) -> None:
 def collect_task(task: str | TaskSpec, out_dir: str | os.PathLike, demos_per_task: int = 50, image_size: int = 64,
                  cameras: Sequence[str] = DEFAULT_CAMERAS, seed: int = 0, workers: int | None = None,
                  train_fraction: float = 0.9, max_attempts: int | None = None, controller: str = "OSC_POSE",
-                 progress: bool = True, stop_after: int | None = None, render: str = "inline") -> Path:
+                 progress: bool = True, stop_after: int | None = None, render: str = "inline",
+                 render_mode: str = "standard") -> Path:
     """Collect ``demos_per_task`` successful expert demos of ``task`` into ``out_dir/<Task>.hdf5``.
 
     An existing finished file with the same settings is returned as is; a ``.part`` left by an
@@ -180,6 +182,7 @@ def collect_task(task: str | TaskSpec, out_dir: str | os.PathLike, demos_per_tas
     ``render``: ``inline`` renders the frames while the expert acts; ``replay`` runs the experts
     physics-only and renders the frames from the recorded states afterwards, in parallel (the same
     pixels; for scenes where rendering dominates, LIBERO's, and where most attempts are kept).
+    ``render_mode``: ``standard`` or ``lite`` (LIBERO's decimated meshes, recorded in the file's env_args).
     """
     if render not in RENDER_MODES:
         raise ValueError(f"render={render!r}; valid: {list(RENDER_MODES)}")
@@ -196,7 +199,8 @@ def collect_task(task: str | TaskSpec, out_dir: str | os.PathLike, demos_per_tas
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / f"{spec.name}.hdf5"
-    env_args = make_env_args(spec, int(image_size), cameras, render=True, controller=controller, seed=seed)
+    env_args = make_env_args(spec, int(image_size), cameras, render=True, controller=controller, seed=seed,
+                             render_mode=render_mode)
     if path.exists():
         _check_existing(path, env_args, demos_per_task)
         log.info("%s: already collected", path)
@@ -227,7 +231,7 @@ def collect_task(task: str | TaskSpec, out_dir: str | os.PathLike, demos_per_tas
 
     bar = _progress(spec.name, demos_per_task, writer.num_demos, progress)
     # workers look the task up by name (a registered spec pickles as its name); in-process takes the spec
-    init_args = (spec, int(image_size), cameras, controller, int(seed), render == "inline")
+    init_args = (spec, int(image_size), cameras, controller, int(seed), render == "inline", render_mode)
     try:
         if workers == 1:
             _init_worker(*init_args)
@@ -252,7 +256,7 @@ def collect_task(task: str | TaskSpec, out_dir: str | os.PathLike, demos_per_tas
         if stop_after is not None and committed_this_call >= stop_after:
             return writer.part
         _check_budget(spec, max_attempts, max_attempts, writer)
-    render_frames(writer, spec, int(image_size), cameras, controller, int(seed), workers, progress)
+    render_frames(writer, spec, int(image_size), cameras, controller, int(seed), workers, progress, render_mode)
     return writer.finalize(train_fraction=train_fraction, split_seed=seed)
 
 
@@ -350,7 +354,7 @@ def collect_data(data_cfg: Mapping, out_dir: str | os.PathLike, progress: bool =
         cameras=tuple(data_cfg["cameras"]), seed=int(data_cfg["seed"]),
         workers=None if data_cfg.get("workers") is None else int(data_cfg["workers"]),
         train_fraction=float(data_cfg.get("train_fraction", 0.9)), progress=progress,
-        render=str(data_cfg.get("render") or "inline"))
+        render=str(data_cfg.get("render") or "inline"), render_mode=str(data_cfg.get("render_mode") or "standard"))
 
 
 def main(argv: Sequence[str] | None = None) -> list[Path]:

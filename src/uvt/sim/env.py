@@ -31,6 +31,9 @@ import numpy as np  # noqa: E402
 from uvt.sim.tasks import TaskSpec, get_task  # noqa: E402
 
 DEFAULT_CAMERAS = ("agentview", "robot0_eye_in_hand")
+# standard: the scene as shipped; lite: LIBERO's visual meshes decimated (uvt.sim.libero.lite; docs/libero.md),
+# 2.5-4x faster rendered steps on a CPU, identical physics, slightly different frames
+RENDER_MODES = ("standard", "lite")
 ARM_CONTROLLERS = ("OSC_POSE", "OSC_POSITION", "IK_POSE", "JOINT_POSITION", "JOINT_VELOCITY", "JOINT_TORQUE")
 
 
@@ -262,7 +265,8 @@ def robosuite_kwargs(spec: TaskSpec, image_size: int = 64, cameras: Sequence[str
 
 
 def env_args(task: str | TaskSpec, image_size: int = 64, cameras: Sequence[str] = DEFAULT_CAMERAS,
-             render: bool = True, controller: str = "OSC_POSE", fast_render: bool = True, seed: int = 0) -> dict:
+             render: bool = True, controller: str = "OSC_POSE", fast_render: bool = True, seed: int = 0,
+             render_mode: str = "standard") -> dict:
     """robomimic-style ``env_args`` (JSON-able): ``env_name``, ``type`` (1 = robosuite),
     ``env_kwargs`` for ``robosuite.make``, and under ``uvt`` the ``make_env`` arguments that rebuild
     the same env (``make_env(**env_args["uvt"])``)."""
@@ -273,13 +277,14 @@ def env_args(task: str | TaskSpec, image_size: int = 64, cameras: Sequence[str] 
         "type": 1,  # robomimic EnvType.ROBOSUITE_TYPE
         "env_kwargs": kwargs,
         "uvt": {"task": spec.name, "image_size": int(image_size), "cameras": list(cameras), "render": bool(render),
-                "controller": controller, "fast_render": bool(fast_render), "seed": int(seed)},
+                "controller": controller, "fast_render": bool(fast_render), "seed": int(seed),
+                **({"render_mode": render_mode} if render_mode != "standard" else {})},
     }
 
 
 def make_env(task: str | TaskSpec, image_size: int = 64, cameras: Sequence[str] = DEFAULT_CAMERAS,
              render: bool = True, perturbation: Any = None, seed: int = 0,
-             controller: str = "OSC_POSE", fast_render: bool = True) -> SimEnv:
+             controller: str = "OSC_POSE", fast_render: bool = True, render_mode: str = "standard") -> SimEnv:
     """Build the env for ``task`` (a registered name or a TaskSpec).
 
     ``seed`` is the construction seed: robosuite draws some of the model when it builds it (Lift's
@@ -295,6 +300,11 @@ def make_env(task: str | TaskSpec, image_size: int = 64, cameras: Sequence[str] 
     cameras = tuple(cameras)
     if render and not cameras:
         raise ValueError("render=True needs at least one camera name")
+    if render_mode not in RENDER_MODES:
+        raise ValueError(f"render_mode={render_mode!r}; valid: {list(RENDER_MODES)}")
+    if render_mode != "standard" and spec.builder is None:
+        raise ValueError(f"render_mode={render_mode} decimates LIBERO's scene meshes; task {spec.name!r} is a "
+                         f"robosuite task (render_mode=standard)")
     robosuite = _robosuite()
     kwargs = robosuite_kwargs(spec, int(image_size), cameras, render, controller)
     # SimEnv renders the cameras itself, only on the steps that are observed (render_images)
@@ -304,7 +314,7 @@ def make_env(task: str | TaskSpec, image_size: int = 64, cameras: Sequence[str] 
             raw = robosuite.make(seed=int(seed), **live)
         else:
             raw = spec.builder(spec, image_size=int(image_size), cameras=cameras, render=render, seed=int(seed),
-                               controller=controller)
+                               controller=controller, render_mode=render_mode)
     except Exception as e:
         if render and "camera" in str(e).lower():
             raise ValueError(f"task {spec.name!r}: bad camera list {cameras}: {e}") from e
@@ -318,7 +328,8 @@ def make_env(task: str | TaskSpec, image_size: int = 64, cameras: Sequence[str] 
                              f"valid: {sorted(known)}")
     env = SimEnv(spec, raw, cameras=cameras, image_size=int(image_size), render=render,
                  perturbation=perturbation, fast_render=fast_render)
-    env._env_args = env_args(spec, int(image_size), cameras, render, controller, fast_render, int(seed))
+    env._env_args = env_args(spec, int(image_size), cameras, render, controller, fast_render, int(seed), render_mode)
+    env.render_mode = render_mode
     if render and fast_render:
         apply_fast_render(raw)
     return env

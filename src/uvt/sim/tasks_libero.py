@@ -34,12 +34,22 @@ def _import_libero():
     return suites
 
 
-def build_raw_env(spec: TaskSpec, *, image_size: int, cameras, render: bool, seed: int, controller: str):
-    """``TaskSpec.builder`` of a LIBERO task: its BDDL scene, the cameras rendered by SimEnv itself."""
+def build_raw_env(spec: TaskSpec, *, image_size: int, cameras, render: bool, seed: int, controller: str,
+                  render_mode: str = "standard"):
+    """``TaskSpec.builder`` of a LIBERO task: its BDDL scene, the cameras rendered by SimEnv itself;
+    ``render_mode=lite`` builds it from the decimated asset tree (uvt.sim.libero.lite, built once, cached)."""
     from uvt.sim.libero.env import make_raw_env
 
-    return make_raw_env(spec.name, image_size=image_size, cameras=cameras, render=render, seed=seed,
-                        controller=controller, camera_obs=False)
+    def build():
+        return make_raw_env(spec.name, image_size=image_size, cameras=cameras, render=render, seed=seed,
+                            controller=controller, camera_obs=False)
+
+    if render_mode == "standard":
+        return build()
+    from uvt.sim.libero import lite
+
+    with lite.lite_assets(lite.LiteSettings()):   # read while the env loads its XMLs; hard_reset=False keeps them
+        return build()
 
 
 def _success(raw_env) -> bool:

@@ -50,6 +50,7 @@ class EnvSpec:
     controller: str = "OSC_POSE"
     env_seed: int = 0          # construction seed: collection uses data.seed, so the models match
     fast_render: bool = True
+    render_mode: str = "standard"   # standard | lite (LIBERO's decimated meshes, uvt.sim.env.RENDER_MODES)
 
 
 @dataclass
@@ -100,7 +101,8 @@ class WorkerCore:
 
             s = self.spec
             self.envs[task] = make_env(task, image_size=s.image_size, cameras=s.cameras, render=True,
-                                       seed=s.env_seed, controller=s.controller, fast_render=s.fast_render)
+                                       seed=s.env_seed, controller=s.controller, fast_render=s.fast_render,
+                                       render_mode=s.render_mode)
         return self.envs[task]
 
     def _set_perturbation(self, env, name: str, cfg: Any) -> None:

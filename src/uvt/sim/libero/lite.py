@@ -10,7 +10,7 @@ LIBERO (and robosuite's robot models) at that copy for the current process. Noth
   ``inertiagrouprange="0 0"``, so visual geoms (group >= 1, contype = conaffinity = 0) carry no mass:
   the physics is bit-identical (``tests/sim/test_libero_lite.py`` steps both and compares qpos);
 * the copy is mostly symlinks to the installed trees; only transformed files are real. It lives in the
-  project's artifact cache (``uvt.cache``), keyed by the settings and the sources, built in a temp dir
+  project's artifact cache (``uvt.core.cache``), keyed by the settings and the sources, built in a temp dir
   and renamed into place, so a killed build is never taken for a finished one;
 * it is off unless asked for: nothing here runs on import, the default asset lookup is untouched.
 
@@ -513,7 +513,7 @@ def scan_tree(root: Path, xmls: Iterable[Path] | None = None) -> Scan:
 # Building the lite tree
 # ------------------------------------------------------------------------------------------------
 def _cache_root() -> Path:
-    from uvt.cache import ArtifactCache
+    from uvt.core.cache import ArtifactCache
 
     return ArtifactCache().root
 
@@ -631,7 +631,7 @@ def lite_key(settings: LiteSettings, libero_tree: Path, robosuite_tree: Path | N
     """Cache key: settings, transform version, meshoptimizer version and the source trees' identity."""
     from importlib.metadata import PackageNotFoundError, version
 
-    from uvt.cache import stage_key
+    from uvt.core.config import stage_key
 
     try:
         mo_version = version("meshoptimizer")
@@ -665,7 +665,7 @@ def find_lite_assets(settings: LiteSettings = LiteSettings(), *, cache_root: str
                      libero_tree: str | os.PathLike | None = None,
                      robosuite_tree: str | os.PathLike | None = None) -> LiteAssets | None:
     """The finished lite tree for these settings, or None (never builds; a partial build is None)."""
-    from uvt.cache import ArtifactCache
+    from uvt.core.cache import ArtifactCache
 
     lt, rt = _sources(libero_tree, robosuite_tree, settings)
     art = ArtifactCache(cache_root).get(STAGE, lite_key(settings, lt, rt))
@@ -696,7 +696,7 @@ def build_lite_assets(settings: LiteSettings = LiteSettings(), *, cache_root: st
     ``.cache/uvt``). The build runs in a temp dir that is renamed into place only when complete and
     holds an inter-process lock, so parallel jobs build once and a killed build is never reused.
     The source trees are only read. ``meta.json`` records the settings and face counts."""
-    from uvt.cache import ArtifactCache, cached_stage
+    from uvt.core.cache import ArtifactCache, cached_stage
 
     lt, rt = _sources(libero_tree, robosuite_tree, settings)
     key = lite_key(settings, lt, rt)

@@ -6,7 +6,7 @@ import time
 import pytest
 
 from uvt.core.config import stage_key
-from uvt.pipeline.cache import ArtifactCache, cached_stage
+from uvt.core.cache import ArtifactCache, cached_stage
 
 
 def test_key_depends_on_config_upstream_and_version():
@@ -28,7 +28,7 @@ def test_build_publishes_and_hits(tmp_path, caplog):
 
     art, hit = cached_stage(cache, "s", "k", build)
     assert not hit and (art.path / "x.txt").read_text() == "hello" and art.meta["key"] == "k"
-    with caplog.at_level("INFO", logger="uvt.pipeline.cache"):
+    with caplog.at_level("INFO", logger="uvt.core.cache"):
         art2, hit2 = cached_stage(cache, "s", "k", build)
     assert hit2 and art2.path == art.path and len(calls) == 1
     assert sum("cache hit" in r.message for r in caplog.records) == 1
