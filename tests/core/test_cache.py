@@ -5,8 +5,8 @@ import time
 
 import pytest
 
-from uvt.core.config import stage_key
 from uvt.core.cache import ArtifactCache, cached_stage
+from uvt.core.config import stage_key
 
 
 def test_key_depends_on_config_upstream_and_version():

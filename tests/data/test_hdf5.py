@@ -16,6 +16,7 @@ from helpers import H, W, demo_arrays, write_libero_file, write_task_file
 from uvt.data.hdf5 import DemoFile, DemoFileError, DemoWriter, split_demos, validate_file
 from uvt.data.keymap import LIBERO, axis_angle_to_quat, make_key_map
 
+
 def _writer(path: Path, **kw) -> DemoWriter:
     return DemoWriter(path, task="Lift", suite="single_arm", instruction="lift the cube",
                       env_args={"env_name": "Lift"}, **kw)

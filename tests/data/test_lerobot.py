@@ -15,10 +15,18 @@ import pytest
 import torch
 
 from uvt.data.datamodule import DemoDataModule
-from uvt.data.export import export_lerobot, main as export_main
+from uvt.data.export import export_lerobot
+from uvt.data.export import main as export_main
 from uvt.data.hdf5 import DemoFile, DemoFileError, DemoWriter
-from uvt.data.lerobot import (SIDECAR, LeRobotDataError, lerobot_api, lerobot_demos_key, lerobot_task_names,
-                              load_lerobot_demos, make_feature_map)
+from uvt.data.lerobot import (
+    SIDECAR,
+    LeRobotDataError,
+    lerobot_api,
+    lerobot_demos_key,
+    lerobot_task_names,
+    load_lerobot_demos,
+    make_feature_map,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 H = W = 32           # the smoke image size; the smallest frames the pipeline trains on

@@ -22,9 +22,9 @@ from uvt.eval.runner import (
     run_kwargs,
 )
 from uvt.sim.env import make_env
+from uvt.sim.episode import fit_actions
 from uvt.sim.runner import episode_seed, expert_rng, rollout
 from uvt.sim.tasks import get_task
-from uvt.sim.episode import fit_actions
 from uvt.sim.vector_env import EnvSpec, VectorEnv
 
 IMG = 32          # small renders keep the sim tests fast

@@ -14,8 +14,16 @@ import torch
 from omegaconf import OmegaConf
 from torch.utils.data import DataLoader
 
-from uvt.lam import (build_lam, check_codes_match, check_frames, check_indices, lam_quality_metrics,
-                     load_lam, save_lam, train_lam)
+from uvt.lam import (
+    build_lam,
+    check_codes_match,
+    check_frames,
+    check_indices,
+    lam_quality_metrics,
+    load_lam,
+    save_lam,
+    train_lam,
+)
 from uvt.lam.toy import MovingSquareDataset
 
 CONF = Path(__file__).resolve().parents[2] / "conf" / "lam"

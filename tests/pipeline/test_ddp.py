@@ -195,9 +195,8 @@ def test_fsdp_config_instantiates_the_strategy_with_layer_wrapping_bf16_and_chec
     assert kw["precision"] == "bf16-mixed" and kw["accelerator"] == "gpu" and "activation_checkpointing" not in kw
     assert not s._activation_checkpointing_kwargs
     # bf16 mixed precision as FSDP sees it (constructible without a GPU)
-    from lightning.pytorch.plugins.precision import FSDPPrecision
-
     import torch
+    from lightning.pytorch.plugins.precision import FSDPPrecision
 
     assert FSDPPrecision(kw["precision"]).mixed_precision_config.param_dtype == torch.bfloat16  # Lightning's default
     mp = s.mixed_precision_config            # what fsdp.yaml sets instead: FSDP casts nothing, autocast runs bf16

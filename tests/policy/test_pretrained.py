@@ -8,8 +8,15 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from transformers import (PaliGemmaConfig, PaliGemmaForConditionalGeneration, PreTrainedTokenizerFast, Qwen2Config,
-                          Qwen2ForCausalLM, SiglipVisionConfig, SiglipVisionModel)
+from transformers import (
+    PaliGemmaConfig,
+    PaliGemmaForConditionalGeneration,
+    PreTrainedTokenizerFast,
+    Qwen2Config,
+    Qwen2ForCausalLM,
+    SiglipVisionConfig,
+    SiglipVisionModel,
+)
 
 from uvt.policy import build_policy, load_policy
 from uvt.policy.tokenizer import train_word_tokenizer

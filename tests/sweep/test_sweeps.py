@@ -10,17 +10,18 @@ import signal
 import subprocess
 import sys
 import time
+
 import pytest
 from omegaconf import OmegaConf
 
 from helpers import ROOT, compose, train
 from uvt.core import config as CC
+from uvt.core import runfiles as RF
 from uvt.sweep import checks as CK
 from uvt.sweep import groups as GR
 from uvt.sweep import job as JB
-from uvt.core import runfiles as RF
-from uvt.sweep import summary as SM
 from uvt.sweep import status as ST
+from uvt.sweep import summary as SM
 
 SWEEPS = ROOT / "sweeps"
 GR.register_sweeps(SWEEPS)

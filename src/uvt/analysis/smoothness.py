@@ -127,7 +127,7 @@ def format_table(table: Mapping[str, dict]) -> str:
 def plot_trajectories(series: Mapping[str, object], dims: Sequence[int] | None = None, episode: int = 0,
                       dim_names: Sequence[str] | None = None, title: str | None = None):
     """One panel per action dimension (default: all), each series' trajectory ``episode`` over time."""
-    from matplotlib.figure import Figure   # no pyplot: no global figure state, any backend
+    from matplotlib.figure import Figure  # no pyplot: no global figure state, any backend
 
     trajs = {name: _trajectories(x) for name, x in series.items()}
     d = next(iter(trajs.values()))[0].shape[1]

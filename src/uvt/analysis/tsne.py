@@ -146,7 +146,7 @@ def plot_tsne(result: dict, label_keys: Sequence[str] | None = None, point_size:
     """Rows = labels (default: task, suite), columns = u_t | a_t; each panel titled with the
     original-space silhouette and k-NN accuracy. Takes ``compare_spaces(..., embed=True)``."""
     from matplotlib import colormaps
-    from matplotlib.figure import Figure   # no pyplot: no global figure state, any backend
+    from matplotlib.figure import Figure  # no pyplot: no global figure state, any backend
 
     if not result.get("embedding"):
         raise ValueError("plot_tsne: the result has no embedding; call compare_spaces(..., embed=True)")

@@ -96,7 +96,7 @@ class DemoDataModule(L.LightningDataModule):
         self.norm_stats: dict[str, Any] | None = None
 
     @classmethod
-    def from_config(cls, cfg: Mapping[str, Any], data_dir, **kwargs) -> "DemoDataModule":
+    def from_config(cls, cfg: Mapping[str, Any], data_dir, **kwargs) -> DemoDataModule:
         """From a ``conf/data/*.yaml`` node (plain mapping); ``kwargs`` (codes_file, targets_file,
         paraphrases, load_images, ...) override it."""
         keys = ("chunk", "frame_gap", "batch_size", "num_workers", "key_map", "cameras", "tasks",

@@ -35,11 +35,11 @@ from typing import Any
 
 import numpy as np
 
+from uvt.core.fileio import write_text_atomic
 from uvt.data.dataset import find_demo_files
 from uvt.data.hdf5 import PART_SUFFIX, TMP_SUFFIX, DemoFile, DemoFileError
 from uvt.data.keymap import make_key_map
 from uvt.data.lerobot import SIDECAR, SIDECAR_VERSION, camera_feature, lerobot_api
-from uvt.core.fileio import write_text_atomic
 
 log = logging.getLogger(__name__)
 

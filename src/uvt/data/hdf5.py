@@ -22,8 +22,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from uvt.data.keymap import KeyMap, axis_angle_to_quat, make_key_map
 from uvt.core.fileio import write_text_atomic
+from uvt.data.keymap import KeyMap, axis_angle_to_quat, make_key_map
 
 log = logging.getLogger(__name__)
 
@@ -308,7 +308,7 @@ class DemoWriter:
     def close(self) -> None:
         """Nothing is buffered (each demo is on disk when add_demo returns); kept for the protocol."""
 
-    def __enter__(self) -> "DemoWriter":
+    def __enter__(self) -> DemoWriter:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -616,7 +616,7 @@ class DemoFile:
     def close(self) -> None:
         self._f.close()
 
-    def __enter__(self) -> "DemoFile":
+    def __enter__(self) -> DemoFile:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -36,7 +36,7 @@ class QuantileNormalizer(nn.Module):
         self.eps = eps
 
     @classmethod
-    def fit(cls, x, low: float = 0.01, high: float = 0.99) -> "QuantileNormalizer":
+    def fit(cls, x, low: float = 0.01, high: float = 0.99) -> QuantileNormalizer:
         s = quantile_stats(x, low, high)
         return cls(s["q01"], s["q99"])
 

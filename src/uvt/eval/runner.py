@@ -30,9 +30,9 @@ from uvt.core.protocols import is_policy, require_policy
 from uvt.eval.metrics import NO_PERTURBATION, EpisodeRecord, EvalResults
 from uvt.eval.video import FPS, write_video
 from uvt.sim.env import DEFAULT_CAMERAS
+from uvt.sim.episode import fit_actions
 from uvt.sim.runner import episode_seed
 from uvt.sim.tasks import TaskSpec, get_suite, get_task, suite_names
-from uvt.sim.episode import fit_actions
 from uvt.sim.vector_env import EnvSpec, EpisodeRequest, VectorEnv
 
 log = logging.getLogger(__name__)

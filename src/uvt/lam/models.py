@@ -22,8 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .nets import (ConvEncoder, GridConditioner, InstructionEmbedding, PixelDecoder, TokenHead,
-                   channel_layernorm)
+from .nets import ConvEncoder, GridConditioner, InstructionEmbedding, PixelDecoder, TokenHead, channel_layernorm
 from .protocol import check_frames, check_indices, frames_to_unit
 from .quantize import build_quantizer
 

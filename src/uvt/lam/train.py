@@ -16,11 +16,10 @@ from pathlib import Path
 
 import lightning as L
 
+from uvt.core.config import plain_mapping
 from uvt.core.progress import progress_bar
 
 from .batch import lam_inputs
-from uvt.core.config import plain_mapping
-
 from .build import save_lam
 from .metrics import lam_quality_metrics
 from .module import LAMModule

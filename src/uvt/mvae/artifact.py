@@ -16,8 +16,8 @@ import lightning as L
 import numpy as np
 import torch
 
-from uvt.data.normalize import quantile_stats
 from uvt.core.progress import progress_bar
+from uvt.data.normalize import quantile_stats
 from uvt.mvae.data import PairedChunks, PairedDataModule, batch_loader
 from uvt.mvae.model import MVAE
 from uvt.mvae.module import MVAEModule

@@ -60,11 +60,11 @@ class PairedChunks:
         if not self.code_valid.any():
             raise PairedDataError(f"{src}: no sample has a valid code ('code_valid' is all False)")
 
-    def subset(self, idx: np.ndarray) -> "PairedChunks":
+    def subset(self, idx: np.ndarray) -> PairedChunks:
         return PairedChunks(self.actions[idx], self.codes[idx], self.code_valid[idx], self.demo[idx], self.t[idx],
                             self.num_tokens, self.codebook_size, self.source)
 
-    def split_by_demo(self, val_fraction: float, seed: int) -> tuple["PairedChunks", "PairedChunks"]:
+    def split_by_demo(self, val_fraction: float, seed: int) -> tuple[PairedChunks, PairedChunks]:
         """Hold out whole demos (never neighbouring frames of one demo in both splits)."""
         demos = np.unique(self.demo)
         rng = np.random.default_rng(seed)

@@ -18,12 +18,12 @@ from typing import Any
 
 from omegaconf import DictConfig
 
+from uvt.core.cache import ArtifactCache, cached_stage
 from uvt.core.config import stage_key
 from uvt.core.fileio import write_json_atomic
 from uvt.core.runfiles import METRICS_FILE
 from uvt.pipeline import trainer as T
 from uvt.pipeline.base import STAGE_ORDER, Context, Stage, StageResult
-from uvt.core.cache import ArtifactCache, cached_stage
 from uvt.pipeline.checks import check_paths
 from uvt.pipeline.policy import POLICY_STAGE
 from uvt.pipeline.stages import CACHED_STAGES

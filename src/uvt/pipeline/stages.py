@@ -69,7 +69,6 @@ def build_demos(cfg: DictConfig, out: Path) -> dict:
 def datamodule(cfg: DictConfig, demos_dir: Path, **kwargs):
     """The DemoDataModule for these demos, with the task paraphrases for instruction augmentation."""
     from uvt.data.datamodule import DemoDataModule
-
     from uvt.sim.tasks import get_task
 
     paraphrases = {}

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from uvt.sim.env import DEFAULT_CAMERAS, env_args as make_env_args
+from uvt.sim.env import DEFAULT_CAMERAS
+from uvt.sim.env import env_args as make_env_args
 from uvt.sim.runner import EpisodeResult, episode_seed, expert_rng, rollout
 from uvt.sim.tasks import TaskSpec, get_suite, get_task
 

@@ -35,6 +35,7 @@ from uvt.sim.env import DEFAULT_CAMERAS
 from uvt.sim.episode import Episode, policy_obs
 from uvt.sim.runner import expert_rng
 
+
 class Reply(NamedTuple):
     status: str        # ok | error | crash | timeout
     payload: Any       # the worker's answer (ok), its traceback (error) or a message (crash, timeout)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+
 def register_sweeps(sweeps_dir: str | os.PathLike) -> list[str]:
     """Store every ``<sweeps_dir>/<name>.yaml`` as ``sweep/<name>`` (package ``_global_``) in
     Hydra's ConfigStore, so ``+sweep=<name>`` selects it. Returns the names."""

@@ -22,8 +22,21 @@ from uvt.core.machine import machine_info
 from uvt.core.runfiles import METRICS_FILE, STATUS_FILE, read_status
 from uvt.pipeline.trainer import is_global_zero
 from uvt.sweep.checks import check_benchmark, check_choices
-from uvt.sweep.status import (BUSY, CHANGED, DONE, FAILED, INVALID, PARTIAL, RUNNING, SKIPPED, JobState, decide,
-                              job_state, now, write_status)
+from uvt.sweep.status import (
+    BUSY,
+    CHANGED,
+    DONE,
+    FAILED,
+    INVALID,
+    PARTIAL,
+    RUNNING,
+    SKIPPED,
+    JobState,
+    decide,
+    job_state,
+    now,
+    write_status,
+)
 
 log = logging.getLogger(__name__)
 

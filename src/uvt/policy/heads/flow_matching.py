@@ -117,7 +117,7 @@ class FlowMatchingHead(nn.Module):
             x = x - dt * self.velocity(feats, x, t).to(dtype)
         return x
 
-    def make_aux(self, out_shape: tuple[int, int]) -> "ExpertReadout":
+    def make_aux(self, out_shape: tuple[int, int]) -> ExpertReadout:
         """A duplicate expert that reads out a deterministic output (e.g. code logits)."""
         return ExpertReadout(**self.config, out_shape=out_shape)
 

@@ -75,6 +75,6 @@ class RegressionHead(nn.Module):
             x = block(x, aq, h[:, feats.vision])
         return self.out(self.norm(x).flatten(1)).view(B, *self.out_shape)
 
-    def make_aux(self, out_shape: tuple[int, int]) -> "RegressionHead":
+    def make_aux(self, out_shape: tuple[int, int]) -> RegressionHead:
         """A duplicate of this head (same architecture, fresh weights) for an auxiliary output."""
         return RegressionHead(**self.config, out_shape=out_shape, owns_queries=False)

@@ -53,8 +53,8 @@ def main(argv=None) -> None:
     ap.add_argument("--verbose", action="store_true", help="print failed seeds")
     args = ap.parse_args(argv)
     tasks = args.tasks or [t.name for t in get_suite(args.suite)]
-    print(f"| task | success | rate | mean steps | max steps | horizon | failures | s |")
-    print(f"| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| task | success | rate | mean steps | max steps | horizon | failures | s |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name in tasks:
         r = evaluate_expert(name, args.episodes, args.seed, args.render)
         print(f"| {r['task']} | {r['successes']}/{r['episodes']} | {100 * r['successes'] / r['episodes']:.0f} % "
