@@ -18,6 +18,79 @@ text: >-
   Each sweep is resumable: the same command continues it, and this page can be regenerated at any
   point (unfinished sweeps show what they have and list what is missing).
 
+# The claims table that opens the page: which section, comparison and cell answers each claim of the paper
+# (uvt.report.results.claims). `paper` is the only typed number on the page: quoted from the paper, with its
+# source. A section on new data (LIBERO scenes) plugs in by adding its section and its claims here.
+claims:
+  - claim: UVT beats the action baseline at the early budget
+    paper: "95.0 vs 78.8 (+16.2) on LIBERO-Spatial at 10k steps (Table I, Sec. IV-B; Table III)"
+    section: target_ablation
+    method: {target: uvt}
+    baseline: {target: action}
+    budget: early
+  - claim: UVT at least matches the action baseline at the late budget
+    paper: "98.6 vs 96.2 (+2.4) on LIBERO-Spatial at 100k steps (Table I)"
+    section: target_ablation
+    method: {target: uvt}
+    baseline: {target: action}
+    budget: late
+  - claim: UVT beats the two-head (UniVLA LAM) variant at the early budget
+    paper: "95.0 vs 86.4 (+8.6) on LIBERO-Spatial at 10k steps (Table III)"
+    section: target_ablation
+    method: {target: uvt}
+    baseline: {target: two_head, lam: univla_like}
+    budget: early
+  - claim: UVT beats the two-head (Villa-X LAM) variant at the early budget
+    paper: "95.0 vs 83.2 (+11.8) on LIBERO-Spatial at 10k steps (Table III)"
+    section: target_ablation
+    method: {target: uvt}
+    baseline: {target: two_head, lam: villax_like}
+    budget: early
+  - claim: UVT at least matches the action baseline with the flow-matching head (pi0.5-like), late
+    paper: "96.9 vs 96.2 (+0.7), pi0.5, LIBERO average of the four suites, final (Table II)"
+    section: table_i
+    method: {target: uvt, head: flow_matching}
+    baseline: {target: action, head: flow_matching}
+    budget: late
+  - claim: UVT beats the action baseline under perturbations at the early budget
+    paper: "81.5 vs 34.0 (+47.5) on LIBERO-Plus Spatial at 10k steps (Table I)"
+    section: step_budget
+    method: {target: uvt}
+    baseline: {target: action}
+    perturbation: (all perturbed)
+    budget: early
+  - claim: UVT beats the action baseline on two-arm tasks
+    paper: "54 vs 38 (+16) % on the real Lift Pot task, 50 trials each, same fine-tuning budget (Sec. IV-D)"
+    section: bimanual
+    method: {target: uvt}
+    baseline: {target: action}
+    budget: late
+  - claim: u_t groups samples by task more than the action chunk a_t does
+    paper: "t-SNE: u_t groups the LIBERO suites, a_t is heavily intermixed (Sec. IV-F, t-SNE figure; no number)"
+    section: analysis
+    measure: clustering
+    label: task
+  - claim: actions decoded from û_t are smoother than the action-target policy's
+    paper: "decoded actions are temporally smoother than direct action regression (Sec. IV-D and IV-F, smoothness figure; no number)"
+    section: analysis
+    measure: smoothness
+    method: uvt
+    baseline: action
+  - claim: the paper's loss (L2 on u_t, decode weight 0.5) vs the release's (L1, 1.0), early budget
+    paper: "the paper trains with L2 + 0.5 L1 decode (Sec. IV-A, Training Protocol); no number for the release's loss"
+    section: uvt_loss
+    method: {variant: uvt_l1_release}
+    baseline: {variant: uvt}
+    budget: early
+
+# Power before compute (uvt.report.power): the seed-to-seed and trial-to-trial variances measured on a
+# section's runs at a budget, and the seeds x trials per task that resolve `difference` with `power`.
+power:
+  section: target_ablation
+  budget: early
+  difference: 0.15
+  power: 0.8
+
 sections:
   - id: default_run
     kind: run

@@ -1,21 +1,19 @@
 """Kept records of runs: the few small files a report reads, copied out of ``outputs/`` into the repository.
 
 ``outputs/`` holds checkpoints and images and is not committed, so a machine that goes away takes every
-sweep job with it. A *record* is a run directory reduced to what ``uvt.report`` reads (``KEPT``:
-Hydra's config and overrides, ``metrics.json``, ``status.json``, ``eval/results_<step>.csv`` and ``.md``,
-``analysis/*.json``) plus a sweep root's ``multirun.yaml``, kilobytes per job. Records mirror the paths
-below ``outputs/``: ``outputs/sweeps/target_ablation/seed=0,variant=uvt`` is kept as
-``docs/results/runs/sweeps/target_ablation/seed=0,variant=uvt``.
+sweep job with it. A *record* is a run directory reduced to what ``uvt.report`` reads (``KEPT``: Hydra's
+config and overrides, ``metrics.json``, ``status.json``, ``eval/results_<step>*``, ``analysis/*.json``)
+plus a sweep root's ``multirun.yaml``, kilobytes per job, at the same path below the records dir as below
+``outputs/``. Absolute paths in the kept JSON files and ``multirun.yaml`` (run_dir, checkpoints, cache
+entries, Hydra's cwd) are stored relative to the repository they were made in, so a record reads the same
+on every machine; old records with absolute paths read as before.
 
-    python -m uvt.report.records keep [DIRS...]      # outputs/ -> records (default: every sweep in outputs/sweeps)
+    python -m uvt.report.records keep [DIRS...]      # outputs/ -> records (default: every outputs/sweeps/*)
     python -m uvt.report.records restore [DIRS...]   # records -> outputs/, on a fresh machine
-    python -m uvt.report.records from-report REPORT_DIR --configs DIR   # records from a generated report
+    python -m uvt.report.records from-report REPORT_DIR --configs DIR --to DIR   # records from a report
 
-``keep`` never replaces a finished record with an unfinished run (a sweep relaunched on a new machine
-starts its job dirs afresh). ``restore`` writes records back into job dirs that have no ``status.json``,
-so that a relaunched sweep skips the jobs that finished elsewhere (their ``status.json`` carries the
-config hash the skip compares). ``python -m uvt.report.results`` keeps its sections' runs before it
-reads them, so the page is rebuilt from the records when ``outputs/`` is gone (docs/report.md).
+``keep`` never replaces a finished record with an unfinished run; ``restore`` writes finished records into
+job dirs without a ``status.json``, so a relaunched sweep skips them (their status carries the config hash).
 """
 
 from __future__ import annotations
@@ -32,12 +30,14 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from uvt.core.config import config_hash
-
+from uvt.core.fileio import swap_dir, temp_dir_for
+from uvt.core.runfiles import STATUS_FILE, read_json
 from uvt.eval.metrics import TABLE_COLUMNS
-from uvt.report.runs import ReportError, discover, is_run_dir, load_run, sweep_grid
+from uvt.report.build import relpath
+from uvt.report.discover import discover, sweep_grid
+from uvt.report.runs import ReportError, is_run_dir, load_run
 
-RECORDS_DIR = Path("docs/results/runs")
-OUTPUTS_DIR = Path("outputs")
+RECORDS_DIR, OUTPUTS_DIR = Path("docs/results/runs"), Path("outputs")
 KEPT = (".hydra/config.yaml", ".hydra/overrides.yaml", "metrics.json", "status.json")
 KEPT_GLOBS = ("eval/results_*.csv", "eval/results_*.md", "analysis/*.json")
 
@@ -46,149 +46,153 @@ KEPT_GLOBS = ("eval/results_*.csv", "eval/results_*.md", "analysis/*.json")
 class Kept:
     src: Path
     dst: Path
-    action: str      # kept | unchanged | left (the record is finished, the run is not) | restored | exists
+    action: str      # kept | unchanged | left | not kept | restored | not restored | exists
     why: str = ""
-
-
-def _state(d: Path) -> str:
-    """done / failed / running / unfinished / not started, as the report reads it (``Run.state``)."""
-    return load_run(d).state
 
 
 def kept_files(run_dir: Path) -> list[Path]:
     """The files of ``run_dir`` a record keeps, relative to it."""
     files = [Path(f) for f in KEPT if (run_dir / f).is_file()]
-    for g in KEPT_GLOBS:
-        files += sorted(p.relative_to(run_dir) for p in run_dir.glob(g) if p.is_file())
-    return files
+    return files + [p.relative_to(run_dir) for g in KEPT_GLOBS for p in sorted(run_dir.glob(g)) if p.is_file()]
 
 
-def _same(a: Path, b: Path, files: list[Path]) -> bool:
-    if sorted(kept_files(b)) != sorted(files):
-        return False
-    return all((a / f).read_bytes() == (b / f).read_bytes() for f in files)
+# -- paths relative to the repository ------------------------------------------------------------------
+def origins(run: Path, root: Path) -> list[str]:
+    """The repositories a run's files may name, longest first: this one (``root``), the one its
+    status.json's run_dir was in (that path less the run's path below ``root``), its sweep's Hydra cwd."""
+    out = {str(root.resolve())}
+    here = relpath(run, root)
+    rd = (read_json(run / STATUS_FILE) or {}).get("run_dir")
+    if isinstance(rd, str) and os.path.isabs(rd) and not os.path.isabs(here) and rd.endswith("/" + here):
+        out.add(rd[: -len(here) - 1])
+    for d in (run, *run.parents):
+        if (d / "multirun.yaml").is_file():
+            cwd = OmegaConf.select(OmegaConf.load(d / "multirun.yaml"), "hydra.runtime.cwd", default=None)
+            out |= {str(cwd)} if cwd and os.path.isabs(str(cwd)) else set()
+            break
+    return sorted(out, key=len, reverse=True)
 
 
-def _copy_tree(src: Path, dst: Path, files: list[Path]) -> None:
-    """Replace ``dst`` by ``files`` of ``src``: built beside it, then swapped in by renames, so a kill
-    leaves either the old record or the new one (and a ``.tmp``/``.old`` folder to sweep up)."""
-    tmp = _tmp_for(dst)
-    _copy_files(src, tmp, files)
-    _swap(tmp, dst)
+def relative(node, bases: list[str]):
+    """``node`` with every absolute path below one of ``bases`` made relative to it (``.`` for the base)."""
+    if isinstance(node, dict):
+        return {k: relative(v, bases) for k, v in node.items()}
+    if isinstance(node, list):
+        return [relative(v, bases) for v in node]
+    if isinstance(node, str) and node.startswith("/"):
+        for b in bases:
+            if node == b or node.startswith(b + "/"):
+                return node[len(b) + 1:] or "."
+    return node
 
 
-def _copy_files(src: Path, dst: Path, files: list[Path]) -> None:
+def record_bytes(path: Path, bases: list[str]) -> bytes:
+    """A file as a record keeps it: JSON and multirun.yaml with relative paths, anything else as it is."""
+    data = path.read_bytes()
+    if path.suffix == ".json":
+        obj = json.loads(data)
+        new = relative(obj, bases)
+        return data if new == obj else json.dumps(new, indent=2).encode()
+    if path.name == "multirun.yaml":
+        obj = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+        new = relative(obj, bases)
+        return data if new == obj else OmegaConf.to_yaml(OmegaConf.create(new)).encode()
+    return data
+
+
+def _write(src: Path, dst: Path, files: list[Path], bases: list[str] | None) -> None:
     for f in files:
         (dst / f).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(src / f, dst / f)
+        if bases is None:
+            shutil.copy2(src / f, dst / f)
+        else:
+            (dst / f).write_bytes(record_bytes(src / f, bases))
 
 
-def _tmp_for(dst: Path) -> Path:
-    tmp = dst.with_name(f".{dst.name}.{os.getpid()}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    return tmp
-
-
-def _swap(tmp: Path, dst: Path) -> None:
-    old = dst.with_name(f".{dst.name}.{os.getpid()}.old")
-    if dst.exists():
-        os.replace(dst, old)
-    os.replace(tmp, dst)
-    shutil.rmtree(old, ignore_errors=True)
+def _same(src: Path, dst: Path, files: list[Path], bases: list[str]) -> bool:
+    return sorted(kept_files(dst)) == sorted(files) and \
+        all(record_bytes(src / f, bases) == (dst / f).read_bytes() for f in files)
 
 
 def _sweep_roots(src: Path) -> list[Path]:
     return sorted({p.parent for p in src.rglob("multirun.yaml")})
 
 
-def keep(src: Path, dst: Path) -> list[Kept]:
-    """Copy the records of every run in and below ``src`` to the same place below ``dst``."""
-    src, dst = Path(src), Path(dst)
-    runs, _ = discover([src])
+def _grid_size(root: Path) -> int:
+    """Grid points of ``root/multirun.yaml`` (0: none). A one-point launch must not replace the whole grid's."""
+    return len(sweep_grid(root)[0]) if (root / "multirun.yaml").is_file() else 0
+
+
+def keep(src: Path, dst: Path, root: Path | None = None) -> list[Kept]:
+    """Copy the records of every run in and below ``src`` to the same place below ``dst``, paths relative
+    to the repository (``root``, default the working directory)."""
+    src, dst, root = Path(src), Path(dst), Path(root) if root is not None else Path.cwd()
     out = []
-    for r in runs:
-        target = dst / r.relative_to(src)
-        mine = _state(r)
-        if mine == "not started":       # only a config (a point a dry run composed): nothing to report yet
+    for r in discover([src])[0]:
+        target, mine = dst / r.relative_to(src), load_run(r).state
+        if mine == "not started":      # only a config (a point a dry run composed): nothing to report yet
             out.append(Kept(r, target, "not kept", "never started (only its .hydra config)"))
             continue
-        files = kept_files(r)
-        if target.is_dir() and _same(r, target, files):
+        files, bases = kept_files(r), origins(r, root)
+        if target.is_dir() and _same(r, target, files, bases):
             out.append(Kept(r, target, "unchanged"))
             continue
-        theirs = _state(target) if is_run_dir(target) else None
+        theirs = load_run(target).state if is_run_dir(target) else None
         if theirs == "done" and mine != "done":
             out.append(Kept(r, target, "left", f"the record is done, the run is {mine}"))
             continue
-        _copy_tree(r, target, files)
+        tmp = temp_dir_for(target)     # built beside it, swapped in: a kill leaves the old or the new record
+        _write(r, tmp, files, bases)
+        swap_dir(tmp, target)
         out.append(Kept(r, target, "kept", mine))
-    for root in _sweep_roots(src):
-        t = dst / root.relative_to(src) / "multirun.yaml"
-        if _grid_size(root) >= _grid_size(t.parent):
+    for g in _sweep_roots(src):
+        t = dst / g.relative_to(src) / "multirun.yaml"
+        if _grid_size(g) >= _grid_size(t.parent):
             t.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(root / "multirun.yaml", t)
+            t.write_bytes(record_bytes(g / "multirun.yaml", origins(g, root)))
     return out
 
 
-def _grid_size(root: Path) -> int:
-    """Grid points of ``root/multirun.yaml`` (0: none). A launch of one point (``variant=x seed=0`` on
-    the command line) writes a one-point grid: it must not replace the record of the whole sweep's."""
-    if not (root / "multirun.yaml").is_file():
-        return 0
-    points, _note = sweep_grid(root)
-    return len(points)
-
-
 def restore(src: Path, dst: Path) -> list[Kept]:
-    """Copy the finished records from ``src`` back to ``dst`` (an ``outputs/`` tree) where no job dir
-    has a ``status.json`` yet; never touches a job dir that already has one. An unfinished record
-    (running, failed) is not restored: it holds no checkpoint to resume from, so its job simply runs
-    again."""
+    """Copy the finished records from ``src`` back to ``dst`` (an ``outputs/`` tree) into job dirs without a
+    status.json. An unfinished record is not restored: it holds no checkpoint, so its job runs again."""
     src, dst = Path(src), Path(dst)
-    runs, _ = discover([src])
     out = []
-    for r in runs:
+    for r in discover([src])[0]:
         target = dst / r.relative_to(src)
         if (target / "status.json").is_file() or (target / "metrics.json").is_file():
             out.append(Kept(r, target, "exists", f"{target} has its own status.json / metrics.json"))
-            continue
-        state = _state(r)
-        if state != "done":
+        elif (state := load_run(r).state) != "done":
             out.append(Kept(r, target, "not restored", f"state {state}: no checkpoint kept, the job runs again"))
-            continue
-        _copy_files(r, target, kept_files(r))
-        out.append(Kept(r, target, "restored", state))
-    for root in _sweep_roots(src):
-        t = dst / root.relative_to(src) / "multirun.yaml"
+        else:
+            _write(r, target, kept_files(r), None)
+            out.append(Kept(r, target, "restored", state))
+    for g in _sweep_roots(src):
+        t = dst / g.relative_to(src) / "multirun.yaml"
         if not t.exists():
             t.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(root / "multirun.yaml", t)
+            shutil.copy2(g / "multirun.yaml", t)
     return out
 
 
 # -- records from a generated report ---------------------------------------------------------------
 COMPOSE_ONLY = ("dry_run=", "paths.")   # overrides of the dry run that composed a record's config again
-# success_by_run.csv's columns that make a results_<step>.csv (uvt.eval.metrics.TABLE_COLUMNS, up to ci_high;
-# the report keeps no mean_steps / reasons)
+# success_by_run.csv's columns that make a results_<step>.csv (TABLE_COLUMNS up to ci_high)
 RESULTS_FROM_REPORT = {c: ("n_trials" if c == "trials" else c) for c in TABLE_COLUMNS[:TABLE_COLUMNS.index("ci_high") + 1]}
 
 
-def from_report(report_dir: Path, configs: Path, dst: Path, note: str = "") -> list[Kept]:
-    """Records of the finished runs a generated report (``uvt.report``'s ``runs.csv`` and
-    ``success_by_run.csv``) was made from, for when their run dirs are gone. Each record gets the
-    report's evaluation rows as ``eval/results_<step>.csv`` and Hydra's config from the job dir of the
-    same name below ``configs`` (compose it again with ``dry_run=true``); its ``status.json`` says it was
-    restored and from what (its wall time and metrics.json were not in the report and are not made up)."""
-    report_dir, configs, dst = Path(report_dir), Path(configs), Path(dst)
+def from_report(report_dir: Path, configs: Path, dst: Path, note: str = "", root: Path | None = None) -> list[Kept]:
+    """Records of the finished runs a generated report (``runs.csv``, ``success_by_run.csv``) was made from,
+    for when their run dirs are gone: the report's rows as ``eval/results_<step>.csv``, Hydra's config from
+    the job dir of the same name below ``configs`` (composed again with ``dry_run=true``), and a status.json
+    that says it was restored (no wall time or metrics.json: they were not in the report)."""
+    report_dir, configs, dst, root = Path(report_dir), Path(configs), Path(dst), Path(root or Path.cwd())
     runs_csv, rows_csv = report_dir / "runs.csv", report_dir / "success_by_run.csv"
     for f in (runs_csv, rows_csv):
         if not f.is_file():
             raise ReportError(f"{f}: missing (give the --out directory of a `python -m uvt.report` run)")
-    with runs_csv.open(newline="") as fh:
-        runs = list(csv.DictReader(fh))
-    with rows_csv.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    with runs_csv.open(newline="") as fh, rows_csv.open(newline="") as fr:
+        runs, rows = list(csv.DictReader(fh)), list(csv.DictReader(fr))
     out = []
     for run in runs:
         name = Path(run["run_dir"]).name
@@ -203,38 +207,33 @@ def from_report(report_dir: Path, configs: Path, dst: Path, note: str = "") -> l
         steps = sorted({int(r["step"]) for r in mine})
         if not steps:
             raise ReportError(f"{rows_csv}: no rows for {run['run_dir']}")
-        target = dst / name
-        tmp = _tmp_for(target)
+        tmp = temp_dir_for(dst / name)
         (tmp / ".hydra").mkdir()
         shutil.copy2(cfg_dir / "config.yaml", tmp / ".hydra" / "config.yaml")
         if (cfg_dir / "overrides.yaml").is_file():   # without the dry run's own overrides
-            ov = [o for o in (OmegaConf.load(cfg_dir / "overrides.yaml") or [])
-                  if not str(o).startswith(COMPOSE_ONLY)]
+            ov = [o for o in (OmegaConf.load(cfg_dir / "overrides.yaml") or []) if not str(o).startswith(COMPOSE_ONLY)]
             OmegaConf.save(OmegaConf.create(ov), tmp / ".hydra" / "overrides.yaml")
         (tmp / "eval").mkdir()
         for s in steps:
             with (tmp / "eval" / f"results_{s}.csv").open("w", newline="") as fh:
                 w = csv.writer(fh)
                 w.writerow(RESULTS_FROM_REPORT)
-                for r in mine:
-                    if int(r["step"]) == s:
-                        w.writerow([r[k] for k in RESULTS_FROM_REPORT.values()])
-        status = {"state": "done", "restored_from": str(rows_csv), "run_dir": run["run_dir"],
+                w.writerows([r[k] for k in RESULTS_FROM_REPORT.values()] for r in mine if int(r["step"]) == s)
+        status = {"state": "done", "restored_from": relpath(rows_csv, root), "run_dir": relpath(run["run_dir"], root),
                   "steps": steps, "note": note or "run dir lost; wall time and metrics.json not kept"}
-        h = _config_hash(cfg_dir / "config.yaml")
-        if h:     # what a relaunched sweep compares to skip the job (uvt.sweep.job_state)
+        if h := _config_hash(cfg_dir / "config.yaml"):     # what a relaunched sweep compares to skip the job
             status["config_hash"] = h
         (tmp / "status.json").write_text(json.dumps(status, indent=2))
-        _swap(tmp, target)
-        out.append(Kept(Path(run["run_dir"]), target, "restored", f"steps {steps}"))
+        swap_dir(tmp, dst / name)
+        out.append(Kept(Path(run["run_dir"]), dst / name, "restored", f"steps {steps}"))
     if (configs / "multirun.yaml").is_file():     # the sweep's grid: the report lists the points never run
         shutil.copy2(configs / "multirun.yaml", dst / "multirun.yaml")
     return out
 
 
 def _config_hash(path: Path) -> str | None:
-    """``uvt.core.config.config_hash`` of a saved job config: ``paths`` (Hydra-only interpolations) and
-    ``hydra`` are left out of the hash anyway, so the rest resolves outside Hydra; None if it does not."""
+    """``config_hash`` of a saved job config (``paths`` and ``hydra`` are left out of it anyway, so the rest
+    resolves outside Hydra); None if it does not."""
     cfg = OmegaConf.create(OmegaConf.to_container(OmegaConf.load(path), resolve=False))
     for k in ("paths", "hydra"):
         cfg.pop(k, None)
@@ -245,11 +244,6 @@ def _config_hash(path: Path) -> str | None:
 
 
 # -- CLI -------------------------------------------------------------------------------------------
-def _default_dirs(base: Path) -> list[Path]:
-    sweeps = base / "sweeps"
-    return sorted(p for p in sweeps.iterdir() if p.is_dir()) if sweeps.is_dir() else []
-
-
 def _print(results: list[Kept]) -> None:
     counts: dict[str, int] = {}
     for k in results:
@@ -266,10 +260,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--records", default=str(RECORDS_DIR), help=f"the records' root (default {RECORDS_DIR})")
     p.add_argument("--outputs", default=str(OUTPUTS_DIR), help=f"the runs' root (default {OUTPUTS_DIR})")
     sub = p.add_subparsers(dest="cmd", required=True)
-    k = sub.add_parser("keep", help="copy runs below --outputs into --records")
-    k.add_argument("dirs", nargs="*", help="run or sweep dirs below --outputs (default: every outputs/sweeps/*)")
-    r = sub.add_parser("restore", help="copy records back below --outputs (job dirs without status.json only)")
-    r.add_argument("dirs", nargs="*", help="record dirs below --records (default: every sweep kept)")
+    sub.add_parser("keep", help="copy runs below --outputs into --records").add_argument(
+        "dirs", nargs="*", help="run or sweep dirs below --outputs (default: every outputs/sweeps/*)")
+    sub.add_parser("restore", help="copy records back below --outputs (job dirs without status.json only)") \
+        .add_argument("dirs", nargs="*", help="record dirs below --records (default: every sweep kept)")
     f = sub.add_parser("from-report", help="records of the finished runs of a generated report")
     f.add_argument("report_dir", help="a `python -m uvt.report --out` directory (runs.csv, success_by_run.csv)")
     f.add_argument("--configs", required=True, help="the job dirs, composed again with dry_run=true, whose "
@@ -283,16 +277,17 @@ def main(argv: list[str] | None = None) -> int:
             _print(from_report(Path(a.report_dir), Path(a.configs), Path(a.to), a.note))
             return 0
         base, other = (outputs, records) if a.cmd == "keep" else (records, outputs)
-        dirs = [Path(d) for d in a.dirs] or _default_dirs(base)
+        sweeps = base / "sweeps"
+        dirs = [Path(d) for d in a.dirs] or (sorted(p for p in sweeps.iterdir() if p.is_dir()) if sweeps.is_dir() else [])
         if not dirs:
-            raise ReportError(f"{base / 'sweeps'}: no sweep dirs (name the dirs to {a.cmd})")
+            raise ReportError(f"{sweeps}: no sweep dirs (name the dirs to {a.cmd})")
         results = []
         for d in dirs:
             try:
                 rel = d.resolve().relative_to(base.resolve())
             except ValueError:
                 raise ReportError(f"{d}: not below {base} (--{'outputs' if a.cmd == 'keep' else 'records'})") from None
-            results += (keep if a.cmd == "keep" else restore)(d, other / rel)
+            results += keep(d, other / rel) if a.cmd == "keep" else restore(d, other / rel)
         _print(results)
     except ReportError as e:
         print(f"error: {e}", file=sys.stderr)

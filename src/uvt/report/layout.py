@@ -1,0 +1,79 @@
+"""The paper's table layouts (Table III: suite success per budget; Table I: per task and suite; success by
+perturbation) from the summary over seeds, as Markdown (rendered by tabulate through pandas) and as wide CSV."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import pandas as pd
+
+from uvt.eval.metrics import SUITE_ROW
+from uvt.report.methods import CORE, seed_key
+from uvt.report.runs import NO_LAM
+from uvt.report.table import CI_WILSON
+
+HEADERS = {"target": "target", "lam": "LAM", "head": "head"}
+WILSON_MARK = "†"
+
+
+def pct(x: float) -> str:
+    return f"{100 * x:.1f}"
+
+
+def markdown(header: Sequence[str], body: Sequence[Sequence], right: Sequence[bool] | None = None) -> str:
+    """A pipe table (tabulate); ``right``: which columns are right-aligned (numbers)."""
+    right = right or [False] * len(header)
+    df = pd.DataFrame([[str(c).replace("|", "\\|") for c in row] for row in body], columns=list(header))
+    return df.to_markdown(index=False, disable_numparse=True,
+                          colalign=["right" if r else "left" for r in right]) + "\n"
+
+
+def cell_text(c, n_row: int) -> str:
+    """``mean [low, high]`` in %, ``†``: one seed (Wilson), ``(n=k)``: k of the row's seeds, ``—``: none."""
+    if c is None:
+        return "—"
+    return (f"{pct(c.mean)} [{pct(c.ci_low)}, {pct(c.ci_high)}]" + (WILSON_MARK if c.ci == CI_WILSON else "")
+            + (f" (n={c.n_seeds})" if c.n_seeds < n_row else ""))
+
+
+def wide(summary: pd.DataFrame, perturbation: str, suite: str, columns: Sequence[tuple]) -> list[tuple]:
+    """(method, seeds, {column: summary row}) for every method with a value in the table. A column is
+    (perturbation, task, step); ``perturbation`` None: the table's own."""
+    cells: dict[str, dict] = {}
+    want = {(p or perturbation, t, s): (p, t, s) for p, t, s in columns}
+    for r in summary[summary["suite"] == suite].itertuples():
+        col = want.get((r.perturbation, r.task, r.step))
+        if col is not None:
+            cells.setdefault(r.method, {})[col] = r
+    return [(m, sorted({sd for c in cs.values() for sd in c.seeds}, key=seed_key), cs) for m, cs in cells.items()]
+
+
+def column_name(p, t, s, n_tasks: int) -> str:
+    if p is not None:
+        return f"{p} @ {s}"
+    return f"{'suite' if t == SUITE_ROW else t} @ {s}" if n_tasks > 1 else f"@ {s} steps"
+
+
+def table_markdown(rows: list[tuple], labels: dict, extras: list[str], columns: Sequence[tuple],
+                   label_cols: Sequence[str] = CORE) -> tuple[list[str], list[list[str]], list[bool]]:
+    """(header, body, right-aligned) of a paper-layout table, for :func:`markdown`."""
+    n_tasks = len({t for _p, t, _s in columns})
+    header = [HEADERS.get(k, k) for k in label_cols] + list(extras) + ["seeds"] + \
+        [column_name(p, t, s, n_tasks) for p, t, s in columns]
+    body = [[labels[m][k] for k in label_cols] + [labels[m].get(e, NO_LAM) for e in extras]
+            + [" ".join(map(str, seeds))] + [cell_text(cs.get(c), len(seeds)) for c in columns]
+            for m, seeds, cs in rows]
+    return header, body, [False] * (len(label_cols) + len(extras) + 1) + [True] * len(columns)
+
+
+def table_csv(rows: list[tuple], labels: dict, extras: list[str], columns: Sequence[tuple], table: str,
+              suite: str, perturbation: str) -> list[dict]:
+    """The wide CSV layout: per cell ``<task>@<step> mean / ci_low / ci_high / n_seeds / ci``."""
+    out = []
+    for m, seeds, cs in rows:
+        d = {"table": table, "suite": suite, "perturbation": perturbation, "method": m,
+             **{k: labels[m].get(k, NO_LAM) for k in (*CORE, *extras)}, "seeds": " ".join(map(str, seeds))}
+        for (_p, t, s), c in ((col, cs[col]) for col in columns if col in cs):
+            d.update({f"{t}@{s} {k}": getattr(c, k) for k in ("mean", "ci_low", "ci_high", "n_seeds", "ci")})
+        out.append(d)
+    return out

@@ -1,0 +1,11 @@
+"""The results page (docs/results.md) from its spec (docs/results.yaml): ``python -m uvt.report.results``.
+
+``spec``: the spec, checked up front; ``sections``: report and run sections; ``analysis``: the t-SNE and
+smoothness section; ``claims``: the claims table; ``times``: wall and machine time; ``page``: the page.
+"""
+
+from uvt.report.results.page import build_results, main
+from uvt.report.results.spec import load_spec
+from uvt.report.results.times import job_intervals, job_statuses, job_times, machine_time
+
+__all__ = ["build_results", "job_intervals", "job_statuses", "job_times", "load_spec", "machine_time", "main"]

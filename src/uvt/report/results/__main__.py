@@ -1,0 +1,5 @@
+import sys
+
+from uvt.report.results.page import main
+
+sys.exit(main())

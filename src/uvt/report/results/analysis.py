@@ -1,0 +1,145 @@
+"""The page's ``analysis`` section: t-SNE cluster metrics (``uvt.analysis.tsne``) and smoothness
+(``uvt.analysis.smoothness``) of named runs. Their JSON and PNG are copied to ``docs/results/<id>/<name>/``
+so the page keeps them when outputs/ is gone, and read from there."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from dataclasses import dataclass, field
+
+from uvt.report.layout import markdown
+from uvt.report.results.sections import Page, commands, text
+from uvt.report.stats import HIGHER, LOWER, Difference, seed_difference, student_t_interval
+
+SPACES = {"u": "u_t", "a": "a_t"}
+MEASURES = ("silhouette", "knn_accuracy")
+
+
+@dataclass
+class AnalysisSection:
+    spec: dict
+    tsne: list[tuple[str, dict]] = field(default_factory=list)          # (run name, tsne.json)
+    smoothness: list[tuple[str, dict]] = field(default_factory=list)
+    jerk: dict[str, list[float]] = field(default_factory=dict)          # group -> the policy's jerk per run
+    figures: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+
+    def groups(self) -> list[tuple[str, str, Difference | None]]:
+        """(group, baseline group, jerk difference group - baseline; None when a side has no run)."""
+        spec = self.spec.get("smoothness_compare") or {}
+        base = spec.get("baseline")
+        return [(g, base, seed_difference(self.jerk[g], self.jerk[base], f"jerk|{g}|{base}")
+                 if g in self.jerk and base in self.jerk else None) for g in spec.get("against", [])]
+
+    def clustering(self) -> list[tuple[str, str, dict, dict]]:
+        """(run, label, u_t metrics, a_t metrics) for each label with at least two classes."""
+        out = []
+        for name, data in self.tsne:
+            sp = data.get("spaces", {})
+            u, a = sp.get("u", {}).get("original", {}), sp.get("a", {}).get("original", {})
+            out += [(name, lab, u[lab], a[lab]) for lab in sorted(set(u) & set(a)) if u[lab].get("classes", 2) >= 2]
+        return out
+
+
+def analysis_section(sec: dict, page: Page) -> AnalysisSection:
+    s = AnalysisSection(sec)
+    for entry in sec["runs"]:
+        name, src = entry["name"], page.root / entry["dir"]
+        dst = page.files / sec["id"] / name
+        for what in entry.get("do", ["tsne", "smoothness"]):
+            if (src / "analysis" / f"{what}.json").is_file():      # fresh output next to the run: keep it
+                dst.mkdir(parents=True, exist_ok=True)
+                for f in (src / "analysis" / f"{what}.{ext}" for ext in ("json", "png")):
+                    if f.is_file():
+                        shutil.copyfile(f, dst / f.name)
+            kept = dst / f"{what}.json"
+            if not kept.is_file():
+                s.missing.append(f"`{what}` of {name} (`python -m uvt.analysis.{what} run_dir={entry['dir']}`)")
+                continue
+            data = json.loads(kept.read_text())
+            (s.tsne if what == "tsne" else s.smoothness).append((name, data))
+            policy = [m for k, m in data.get("table", {}).items() if not k.startswith("demo")]
+            if what == "smoothness" and entry.get("group") and policy:
+                s.jerk.setdefault(str(entry["group"]), []).append(float(policy[0]["msj"]))
+            if entry.get("figure", True) and (dst / f"{what}.png").is_file():
+                s.figures.append(f"![{what} — {name}]({page.rel(dst / f'{what}.png')})")
+    return s
+
+
+def fmt(x) -> str:
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+
+
+def _gt(x, y) -> bool:
+    return all(isinstance(v, (int, float)) and not math.isnan(v) for v in (x, y)) and x > y
+
+
+def grouping_verdict(mu: dict, ma: dict) -> str:
+    wins = [k for k in MEASURES if _gt(mu.get(k), ma.get(k))]
+    losses = [k for k in MEASURES if _gt(ma.get(k), mu.get(k))]
+    return ("u_t groups it more than a_t on both measures" if len(wins) == 2 else
+            "a_t groups it more than u_t on both measures" if len(losses) == 2 else
+            "the two measures disagree" if wins and losses else "no difference")
+
+
+def jerk_cell(vals: list[float]) -> str:
+    if len(vals) < 2:
+        return f"{vals[0]:.3f} (1 run)"
+    m, lo, hi = student_t_interval(vals)
+    return f"{m:.3f} [{lo:.3f}, {hi:.3f}] ({len(vals)} runs)"
+
+
+def smooth_verdict(d: Difference) -> str:
+    return {LOWER: "**smoother**", HIGHER: "**rougher**"}.get(d.verdict, d.verdict)
+
+
+def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
+    sec = s.spec
+    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"))]
+    if s.tsne:
+        rows = [[name, lab, SPACES[k], str(dict(s.tsne)[name]["spaces"][k].get("dim", "?")), fmt(m.get("silhouette")),
+                 fmt(m.get("knn_accuracy")), fmt(m.get("knn_chance")), str(m.get("n", "?"))]
+                for name, lab, mu, ma in s.clustering() for k, m in (("u", mu), ("a", ma))]
+        out += ["Cluster metrics in the original spaces (z-scored per feature; k-NN folds hold out whole demos):", "",
+                markdown(["run", "label", "space", "dim", "silhouette", "k-NN accuracy", "chance", "points"], rows,
+                         [False] * 4 + [True] * 4)]
+        out += [f"* {name}, by {lab}: {grouping_verdict(mu, ma)} (silhouette {fmt(mu.get('silhouette'))} vs "
+                f"{fmt(ma.get('silhouette'))}, k-NN accuracy {fmt(mu.get('knn_accuracy'))} vs "
+                f"{fmt(ma.get('knn_accuracy'))}, chance {fmt(mu.get('knn_chance'))})." for name, lab, mu, ma
+                in s.clustering()] + [""]
+    if s.smoothness:
+        rows, demos = [], {}
+        for name, data in s.smoothness:
+            table = data.get("table", {})
+            demo = next((m for k, m in table.items() if k.startswith("demo")), None)
+            for series, m in table.items():
+                row = [series, str(m.get("trajectories", "?")), str(m.get("steps", "?")), fmt(m.get("msj")),
+                       fmt(m.get("hf_fraction"))]
+                if m is demo:          # the same held-out demos for every run: one row, not one per run
+                    demos.setdefault(tuple(row), []).append(name)
+                    continue
+                ratio = demo and demo.get("msj") and demo.get("hf_fraction")
+                rows.append([name, *row, f"{m['msj'] / demo['msj']:.2f}×" if ratio else "—",
+                             f"{m['hf_fraction'] / demo['hf_fraction']:.2f}×" if ratio else "—"])
+        rows += [[", ".join(names) if len(names) < len(s.smoothness) else f"all {len(names)} runs", *row, "1", "1"]
+                 for row, names in demos.items()]
+        out += ["Smoothness of the actions the policy executes open-loop on held-out demos, and of the demos "
+                "themselves (lower = smoother; ÷ demos: relative to the demonstrations'):", "",
+                markdown(["run", "series", "trajectories", "steps", "norm. mean sq. jerk", "high-band energy",
+                          "jerk ÷ demos", "high-band ÷ demos"], rows, [False, False] + [True] * 6)]
+        groups = s.groups()
+        if groups:
+            out += ["The policy's normalised jerk by group, mean [95 % t-CI] over runs; the difference's interval "
+                    "from a bootstrap over runs (one value per run, no episode level):", "",
+                    markdown(["group", "baseline", "jerk", "baseline jerk", "ratio", "Δ jerk", "95 % CI of Δ",
+                              "P(smoother)", "verdict"],
+                             [[g, b, jerk_cell(s.jerk[g]) if g in s.jerk else "no run yet",
+                               jerk_cell(s.jerk[b]) if b in s.jerk else "no run yet",
+                               *([f"{sum(s.jerk[g]) / len(s.jerk[g]) / (sum(s.jerk[b]) / len(s.jerk[b])):.2f}",
+                                  f"{d.delta:+.3f}", f"[{d.low:+.3f}, {d.high:+.3f}]",
+                                  f"{1 - d.p_improve:.2f}", smooth_verdict(d)] if d else ["—"] * 5)]
+                              for g, b, d in groups], [False, False, True, True, True, True, False, True, False])]
+    out += [*s.figures, ""] if s.figures else []
+    return out + (["Not run yet: " + "; ".join(s.missing) + ".", ""] if s.missing else [])

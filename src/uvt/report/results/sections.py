@@ -1,0 +1,216 @@
+"""The page's ``report`` and ``run`` sections: one data object each (what was read), rendered to Markdown."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
+from uvt.report.build import Report, Table
+from uvt.report.output import build_report
+from uvt.report.compare import compare
+from uvt.report.discover import discover
+from uvt.report.layout import markdown
+from uvt.report.records import keep
+from uvt.report.runs import ReportError
+from uvt.report.stats import HIGHER, LOWER
+from uvt.report.results.times import job_times, times_line
+
+
+def points(x: float) -> str:
+    return f"{round(100 * x, 1) + 0.0:+.1f}"      # + 0.0: no "-0.0"
+
+
+def interval(lo: float, hi: float) -> str:
+    return f"[{points(lo)}, {points(hi)}]"
+
+
+def anchor(title: str) -> str:
+    """GitHub's heading anchor: lower case, punctuation dropped, spaces to dashes."""
+    return "".join(ch for ch in title.lower() if ch.isalnum() or ch in " -_").replace(" ", "-")
+
+
+def commands(cmds: Sequence[str] | None) -> list[str]:
+    return ["```bash", *cmds, "```", ""] if cmds else []
+
+
+def text(sec: Mapping) -> list[str]:
+    t = str(sec.get("text") or "").strip()
+    return [t, ""] if t else []
+
+
+@dataclass
+class Page:
+    """Where the page goes, and what it has shown so far (a table row is not repeated)."""
+
+    path: Path
+    root: Path
+    files: Path                                   # docs/results/: each section's own files
+    shown: list[tuple] = field(default_factory=list)     # (kind, suite, perturbation, row items, section title)
+
+    def rel(self, p: Path) -> str:
+        return os.path.relpath(Path(p).resolve(), self.path.parent.resolve()).replace(os.sep, "/")
+
+    def link(self, title: str) -> str:
+        return f"[{title}](#{anchor(title)})"
+
+    def unrepeated(self, t: Table, title: str) -> tuple[list[list[str]], list[tuple[str, str]]]:
+        """The rows of ``t`` not shown yet, and (row, earlier section) for those left out; registers them."""
+        body, dropped = [], []
+        for (method, _seeds, _cells), row in zip(t.rows, t.body):
+            items = set(zip(t.header, row))
+            seen = next((s for k, su, p, it, s in self.shown if (k, su, p) == (t.kind, t.suite, t.perturbation)
+                         and it <= items and s != title), None)
+            if seen:
+                dropped.append((method, seen))
+            else:
+                body.append(row)
+                self.shown.append((t.kind, t.suite, t.perturbation, items, title))
+        return body, dropped
+
+
+# -- report sections -----------------------------------------------------------------------------------
+@dataclass
+class ReportSection:
+    spec: dict
+    report: Report | None            # None: nothing run yet
+    comparisons: pd.DataFrame | None
+    times: dict | None
+
+
+def has_runs(d: Path) -> bool:
+    """A directory that holds at least one run directory (a sweep not launched yet: no)."""
+    try:
+        return d.is_dir() and bool(discover([d])[0])
+    except ReportError:
+        return False
+
+
+def kept_dirs(sec: dict, root: Path, records: Mapping | None) -> list[Path]:
+    """The dirs a report section reads: its runs kept as records first (``records.dir``), so the page can be
+    made again when outputs/ is gone; without records, the dirs as given."""
+    if not records:
+        return [root / d for d in sec["dirs"]]
+    outputs, rec_root, out = root / records.get("outputs", "outputs"), root / records["dir"], []
+    for d in sec["dirs"]:
+        live = root / d
+        try:
+            rec = rec_root / live.relative_to(outputs)
+        except ValueError:
+            raise ReportError(f"{live}: a section dir must be below {outputs} (records.outputs in the spec) "
+                              "to be kept under records.dir") from None
+        for k in keep(live, rec, root=root) if has_runs(live) else []:
+            if k.action == "left":
+                print(f"note: kept the finished record {k.dst}, not {k.src} ({k.why})", file=sys.stderr)
+        out.append(rec)
+    return out
+
+
+def report_section(sec: dict, dirs: list[Path], page: Page, others: list, progress: bool = False) -> ReportSection:
+    present = [d for d in dirs if has_runs(d)]
+    if not present:
+        return ReportSection(sec, None, None, None)
+    out = page.files / sec["id"]
+    command = "python -m uvt.report " + " ".join(os.path.relpath(d, page.root) for d in present) + \
+        f" --out {os.path.relpath(out, page.root)}"
+    rep = build_report(present, out, ignore=tuple(sec.get("ignore", [])), command=command, progress=progress,
+                       root=page.root)
+    spec, comps = sec.get("compare"), None
+    if spec and not rep.summary.empty:
+        comps = compare(rep.summary, rep.rows, rep.labels, spec.get("baseline") or {}, spec.get("against") or [],
+                        within=tuple(spec.get("within", ["head"])), tasks=spec.get("tasks"),
+                        perturbations=spec.get("perturbations"))
+    return ReportSection(sec, rep, comps, job_times(rep.runs, others))
+
+
+def cell_name(perturbation: str, task: str, step: int) -> str:
+    where = "suite" if task == SUITE_ROW else task
+    return f"{where}{'' if perturbation == NO_PERTURBATION else ', ' + perturbation} @ {step}"
+
+
+def render_report(s: ReportSection, page: Page) -> list[str]:
+    sec = s.spec
+    out = [f"## {sec['title']}", "", *text(sec)]
+    if s.report is None:
+        cmds = sec.get("commands") or []
+        return out + ["**Not run yet.** " + ("It is made by:" if cmds else ""), "", *commands(cmds)]
+    rep, note = s.report, f"[^{sec['id']}]"
+    out += commands(sec.get("commands"))
+    if rep.summary.empty:
+        return out + [f"**Not run yet:** {len(rep.runs)} job director{'y' if len(rep.runs) == 1 else 'ies'}, "
+                      "none has evaluated a policy so far.", ""]
+    captions = {"III": "Suite success (`{suite}`), mean [95 % CI] over seeds",
+                "I": "Per task and suite average (`{suite}`, {what}), mean [95 % CI] over seeds",
+                "perturbation": "Suite success by perturbation (`{suite}`)"}
+    for kind in sec.get("tables") or ["III"]:
+        for t in rep.tables(kind):
+            body, dropped = page.unrepeated(t, sec["title"])
+            what = "unperturbed" if t.perturbation == NO_PERTURBATION else "all perturbations pooled"
+            out += [captions[kind].format(suite=t.suite, what=what) + note + ":", ""]
+            note = ""
+            out += [markdown(t.header, body, t.right)] if body else []
+            if dropped:
+                where = dict.fromkeys(s for _r, s in dropped)
+                out += ["Not repeated here, as in " + ", ".join(page.link(w) for w in where) + ": the rows "
+                        + ", ".join(f"`{r}`" for r, _s in dropped) + ".", ""]
+    for key, caption in (("plot", "success vs training step"), ("plot_perturbed", "perturbed, pooled")):
+        if key in rep.files:
+            out += [f"![{caption}]({page.rel(rep.files[key])})", ""]
+    out += render_comparisons(s.comparisons)
+    n = len(rep.issues)
+    out += [f"[^{sec['id']}]: Read {len(rep.runs)} run(s), {sum(r.state == 'done' for r in rep.runs)} finished; "
+            f"full report: [{page.rel(rep.files['report'])}]({page.rel(rep.files['report'])}) (tables as CSV next to "
+            f"it). {times_line(s.times)} Missing or unfinished: {n} entr{'y' if n == 1 else 'ies'}"
+            + (" (listed in the report's last section)." if n else "."), ""]
+    return out
+
+
+def render_comparisons(comps: pd.DataFrame | None) -> list[str]:
+    if comps is None:
+        return []
+    if comps.empty:
+        return ["**Comparisons:** none yet (a method and its baseline must both have evaluated a cell).", ""]
+    v = comps["verdict"]
+    out = [f"**Comparisons**, method − baseline per cell ({len(comps)} cells: {(v == HIGHER).sum()} higher, "
+           f"{(v == LOWER).sum()} lower, {(~v.isin([HIGHER, LOWER])).sum()} not resolved; the rule: "
+           "[Statistics](#statistics)):", ""]
+    for (m, b), g in comps.groupby(["method", "baseline"], sort=False):
+        out += [f"`{m}` vs `{b}`:", "", markdown(
+            ["cell", "method", "baseline", "seeds × episodes", "Δ (points)", "95 % CI of Δ", "P(method > baseline)",
+             "verdict"],
+            [[cell_name(r.perturbation, r.task, r.step), f"{100 * r.mean:.1f}", f"{100 * r.base_mean:.1f}",
+              f"{r.seeds} × {r.episodes} vs {r.base_seeds} × {r.base_episodes}", points(r.delta),
+              interval(r.low, r.high), f"{r.p_improve:.2f}", f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER)
+              else r.verdict] for r in g.itertuples()],
+            [False, True, True, False, True, False, True, False])]
+    return out
+
+
+# -- run sections --------------------------------------------------------------------------------------
+def render_run(sec: dict, page: Page) -> list[str]:
+    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"))]
+    d = page.root / sec["dir"]
+    mpath = d / "metrics.json"
+    if not mpath.is_file():
+        return out + [f"**Not run yet** (no `{page.rel(mpath)}`).", ""]
+    try:
+        stages = json.loads(mpath.read_text())["stages"]
+    except (json.JSONDecodeError, KeyError) as e:
+        raise ReportError(f"{mpath}: not a pipeline metrics.json ({e})") from None
+    body = [[name, "cache hit" if st.get("hit") else "computed", f"{float(st.get('seconds') or 0.0):.0f}"]
+            for name, st in stages.items()]
+    total = sum(float(st.get("seconds") or 0.0) for st in stages.values())
+    out += [f"Stages, from [{mpath.name}]({page.rel(mpath)}):", "",
+            markdown(["stage", "status", "seconds"], [*body, ["**sum**", "", f"**{total:.0f}**"]], [False, False, True])]
+    tables = sorted((p for p in d.glob("results_*.md") if p.stem.split("_")[1].isdigit()),
+                    key=lambda p: int(p.stem.split("_")[1]))
+    if tables:
+        out += [f"Evaluation at {tables[-1].stem.split('_')[1]} steps, from [{tables[-1].name}]({page.rel(tables[-1])}):",
+                "", tables[-1].read_text().strip(), ""]
+    return out

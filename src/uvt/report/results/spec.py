@@ -1,0 +1,77 @@
+"""The page's spec (docs/results.yaml): its sections, the claims table and the power calculation, checked
+before any work starts so that a mistake is named with where it is."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from uvt.report.runs import ReportError
+
+KINDS = {"report": "dirs", "run": "dir", "analysis": "runs"}     # kind -> the key it needs
+TABLES = ("I", "III", "perturbation")
+MEASURES = ("clustering", "smoothness")
+
+
+def _need(where: str, d: dict, *keys: str) -> None:
+    for k in keys:
+        if not d.get(k):
+            raise ReportError(f"{where}: missing key '{k}'")
+
+
+def _budget(where: str, b) -> None:
+    if b not in ("early", "late") and not (isinstance(b, int) and b > 0):
+        raise ReportError(f"{where}: budget {b!r}; valid: early, late or a training step")
+
+
+def load_spec(path: str | os.PathLike) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ReportError(f"{path}: no such results spec (the page's sections: docs/results.yaml)")
+    spec = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    if not isinstance(spec, dict) or not isinstance(spec.get("sections"), list) or not spec["sections"]:
+        raise ReportError(f"{path}: expected a mapping with a non-empty list 'sections'")
+    rec = spec.get("records")
+    if rec is not None and (not isinstance(rec, dict) or not rec.get("dir")):
+        raise ReportError(f"{path}: 'records' must be a mapping with 'dir' (and optionally 'outputs'), got {rec!r}")
+    kinds: dict[str, str] = {}
+    for i, sec in enumerate(spec["sections"]):
+        where = f"{path}: sections[{i}]"
+        if not isinstance(sec, dict):
+            raise ReportError(f"{where}: expected a mapping, got {type(sec).__name__}")
+        _need(where, sec, "id", "kind", "title")
+        where += f" ({sec['id']})"
+        if sec["kind"] not in KINDS:
+            raise ReportError(f"{where}: kind {sec['kind']!r}; valid kinds: {', '.join(KINDS)}")
+        if sec["id"] in kinds:
+            raise ReportError(f"{where}: duplicate id {sec['id']!r}")
+        kinds[sec["id"]] = sec["kind"]
+        if not sec.get(KINDS[sec["kind"]]):
+            raise ReportError(f"{where}: a {sec['kind']} section needs '{KINDS[sec['kind']]}'")
+        bad = [t for t in sec.get("tables", []) if t not in TABLES]
+        if bad:
+            raise ReportError(f"{where}: tables {bad}; valid: {', '.join(TABLES)}")
+    for i, c in enumerate(spec.get("claims") or []):
+        where = f"{path}: claims[{i}]"
+        _need(where, c, "claim", "paper", "section")
+        kind = kinds.get(c["section"])
+        if kind not in ("report", "analysis"):
+            raise ReportError(f"{where}: section {c['section']!r} is not a report or analysis section of the spec "
+                              f"({', '.join(k for k, v in kinds.items() if v in ('report', 'analysis'))})")
+        if kind == "report":
+            _need(where, c, "method", "baseline")
+            _budget(where, c.get("budget", "early"))
+        elif c.get("measure") not in MEASURES:
+            raise ReportError(f"{where}: an analysis claim needs 'measure': {' or '.join(MEASURES)}")
+    pw = spec.get("power")
+    if pw is not None:
+        where = f"{path}: power"
+        _need(where, pw, "section", "difference")
+        if kinds.get(pw["section"]) != "report":
+            raise ReportError(f"{where}: section {pw['section']!r} is not a report section of the spec")
+        _budget(where, pw.get("budget", "early"))
+        if not 0 < float(pw["difference"]) < 1 or not 0 < float(pw.get("power", 0.8)) < 1:
+            raise ReportError(f"{where}: difference and power are fractions in (0, 1) (0.15 = 15 points)")
+    return spec

@@ -1,0 +1,124 @@
+"""What the page's jobs cost: wall time and machine from their status.json, and which ran side by side."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from uvt.core.machine import describe
+
+
+def hms(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    return f"{h} h {m:02d} min" if h else f"{m} min {s:02d} s"
+
+
+def job_statuses(dirs: Sequence[Path]) -> list[tuple[Path, dict]]:
+    """(run dir, status.json) of every job below ``dirs`` (unreadable ones skipped)."""
+    out = []
+    for d in dirs:
+        for f in sorted(Path(d).rglob("status.json")) if Path(d).is_dir() else []:
+            try:
+                out.append((f.parent, json.loads(f.read_text())))
+            except (OSError, ValueError):
+                continue
+    return out
+
+
+def _timed(st: Mapping) -> bool:
+    """A job whose start and finish are its own (not a record restored from a report)."""
+    return bool(st.get("started") and st.get("finished") and not st.get("restored_from"))
+
+
+def job_intervals(statuses: Sequence[tuple[Path, dict]]) -> list[tuple[str, str, str, str]]:
+    """(run dir, host, started, finished) of the timed jobs."""
+    return [(str(d.resolve()), str(st.get("host", "?")), st["started"], st["finished"])
+            for d, st in statuses if _timed(st)]
+
+
+def untimed_done(statuses: Sequence[tuple[Path, dict]]) -> int:
+    return sum(st.get("state") == "done" and not _timed(st) for _d, st in statuses)
+
+
+def machine_time(intervals: Sequence[tuple[str, str, str, str]]) -> dict:
+    """The summed start-to-finish spans, and the machine time: the union of the spans per host (jobs side
+    by side on one machine count once), summed over hosts; a job listed twice counts once."""
+    spans: dict[str, list] = {}
+    for _d, host, a, b in dict.fromkeys(intervals):
+        spans.setdefault(host, []).append((_dt.datetime.fromisoformat(a), _dt.datetime.fromisoformat(b)))
+    summed = union = 0.0
+    for host_spans in spans.values():
+        end = None
+        for a, b in sorted(host_spans):
+            summed += (b - a).total_seconds()
+            if end is None or a > end:
+                union, end = union + (b - a).total_seconds(), b
+            elif b > end:
+                union, end = union + (b - end).total_seconds(), b
+    return {"jobs": sum(map(len, spans.values())), "summed": summed, "machine": union, "hosts": len(spans)}
+
+
+def job_times(runs, others: Sequence[tuple[str, str, str, str]] = ()) -> dict:
+    """Wall time of the runs' finished jobs (``total_seconds``: every attempt; older jobs: the last attempt's
+    ``seconds``), first start, last finish, machines, restored records, and how many ran while another
+    job of ``others`` ran on the same host."""
+    t = {"seconds": 0.0, "jobs": 0, "failed": 0, "started": [], "finished": [], "machines": {}, "partly_timed": 0,
+         "restored": 0, "side_by_side": 0}
+    for r in runs:
+        st, secs = r.status or {}, (r.status or {}).get("total_seconds", (r.status or {}).get("seconds"))
+        if r.restored:
+            t["restored"] += 1
+            continue
+        if not st and r.metrics is not None:    # a plain run (no sweep): the stages it computed
+            st, secs = {"state": "done"}, sum(float(x.get("seconds") or 0.0) for x in r.metrics.get("stages", {})
+                                              .values() if not x.get("hit"))
+            key = "machine not recorded (not a sweep job; seconds from metrics.json)"
+            t["machines"][key] = t["machines"].get(key, 0) + 1
+        if st.get("state") in ("done", "failed") and secs is not None:
+            t["seconds"] += float(secs)
+            t["jobs"] += 1
+            t["failed"] += st["state"] == "failed"
+            t["partly_timed"] += int(st.get("attempt", 1)) > 1 and "total_seconds" not in st
+        for k in ("started", "finished"):
+            if st.get(k):
+                t[k].append(st[k])
+        if st.get("started") and st.get("finished"):
+            me, host = str(Path(r.path).resolve()), str(st.get("host", "?"))
+            t["side_by_side"] += any(d != me and h == host and a < st["finished"] and st["started"] < b
+                                     for d, h, a, b in others)
+        if r.status:
+            key = describe(st["machine"]) if st.get("machine") else f"host {st.get('host', '?')} (machine not recorded)"
+            t["machines"][key] = t["machines"].get(key, 0) + 1
+    return t
+
+
+def times_line(t: dict) -> str:
+    restored = (f" {t['restored']} job(s) are records restored from an earlier generated report (their run dirs "
+                "were lost; their wall time and machine were not in it): not counted.") if t["restored"] else ""
+    if not t["jobs"]:
+        return ("No timed job." if t["restored"] else "No job has finished yet.") + restored
+    ended = f"{t['jobs'] - t['failed']} done" + (f", {t['failed']} failed or stopped" if t["failed"] else "")
+    line = f"Wall time: **{hms(t['seconds'])}** summed over the jobs that ended ({ended})"
+    if t["started"] and t["finished"]:
+        line += f" (first start {min(t['started'])}, last finish {max(t['finished'])})"
+    if t["partly_timed"]:
+        line += (f"; {t['partly_timed']} of them resumed a killed attempt whose time was not recorded "
+                 "(counted: the last attempt)")
+    if t["side_by_side"]:
+        line += (f"; {t['side_by_side']} job(s) ran while another job ran on the same machine, so this sum "
+                 "is more than the elapsed time and their seconds are not those of a job run alone")
+    line += "." + (" Ran on: " + "; ".join(f"{k} — {v} job(s)" for k, v in t["machines"].items()) + "."
+                   if t["machines"] else "")
+    return line + restored
+
+
+def machine_time_line(t: dict, restored: int) -> str:
+    if not t["jobs"]:
+        return "No timed job yet."
+    return (f"Compute: the {t['jobs']} timed jobs on this page ran **{hms(t['machine'])}** of machine time (the "
+            f"union of their start-to-finish spans per host, over {t['hosts']} host name(s); jobs run side by side "
+            f"count once), {hms(t['summed'])} summed over the jobs."
+            + (f" {restored} finished job(s) are restored records without times: not counted." if restored else ""))

@@ -1,0 +1,100 @@
+"""The numbers of a report as tables: one row per run x step x perturbation x suite x task (``rows``), the
+same aggregated over seeds (``summarize``), and the per-seed counts of a cell that comparisons resample.
+
+Per run: success = (#full + 0.5 #half) / #trials with the run's Wilson interval; ``(all perturbed)`` pools
+a task's perturbed episodes. Over seeds: the mean and the Student-t 95 % interval, clipped to [0, 1];
+one seed: the run's Wilson interval (``ci = wilson_1_seed``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW, wilson_interval
+from uvt.report.methods import CORE, seed_key
+from uvt.report.runs import Issue, Run
+from uvt.report.stats import student_t_interval
+
+PERTURBED_ALL = "(all perturbed)"
+CI_T, CI_WILSON = "student_t", "wilson_1_seed"
+CELL = ["perturbation", "suite", "task", "step"]
+
+
+def _row(run: Run, step: int, pert: str, suite: str, task: str, n: int, full: int, half: int) -> dict:
+    lo, hi = wilson_interval(full + 0.5 * half, n)
+    return {"method": run.method, **run.label, "seed": run.seed, "step": step, "perturbation": pert,
+            "suite": suite, "task": task, "n_trials": n, "full": full, "half": half,
+            "success": (full + 0.5 * half) / n, "ci_low": lo, "ci_high": hi, "run": run}
+
+
+def run_rows(runs: list[Run], extras: list[str]) -> tuple[pd.DataFrame, list[Issue]]:
+    """The tidy rows, and an issue for each (method, seed, step) that a second run also reports (the
+    first by path is used)."""
+    rows, issues, seen = [], [], {}
+    for run in sorted((r for r in runs if r.method), key=lambda r: str(r.path)):
+        for step, table in sorted(run.evals.items()):
+            key = (run.method, run.seed, step)
+            if key in seen:
+                issues.append(Issue(str(run.path), f"duplicate: seed {run.seed} of {run.method} at step {step} is "
+                                                   f"also reported by {seen[key]}; this run's results are not used",
+                                    "duplicate"))
+                continue
+            seen[key] = str(run.path)
+            pooled: dict[tuple[str, str], np.ndarray] = {}
+            for r in table:
+                rows.append(_row(run, step, r["perturbation"], r["suite"], r["task"], r["trials"], r["full"], r["half"]))
+                if r["perturbation"] != NO_PERTURBATION:
+                    pooled[(r["suite"], r["task"])] = pooled.get((r["suite"], r["task"]), 0) + \
+                        np.array([r["trials"], r["full"], r["half"]])
+            rows += [_row(run, step, PERTURBED_ALL, s, t, *map(int, c)) for (s, t), c in pooled.items()]
+    cols = ["method", *CORE, *extras, "seed", *CELL, "n_trials", "full", "half", "success", "ci_low", "ci_high", "run"]
+    return pd.DataFrame(rows, columns=cols), issues
+
+
+def _over_seeds(g: pd.DataFrame) -> pd.Series:
+    g = g.iloc[sorted(range(len(g)), key=lambda i: seed_key(g["seed"].iloc[i]))]
+    vals = tuple(float(v) for v in g["success"])
+    if len(vals) >= 2:
+        mean, lo, hi = student_t_interval(vals)
+        sd, ci = float(np.std(vals, ddof=1)), CI_T
+    else:
+        mean, lo, hi, sd, ci = vals[0], g["ci_low"].iloc[0], g["ci_high"].iloc[0], math.nan, CI_WILSON
+    return pd.Series({"n_seeds": len(vals), "seeds": tuple(g["seed"]), "mean": mean, "std": sd,
+                      "ci_low": max(0.0, lo), "ci_high": min(1.0, hi), "ci": ci,
+                      "n_trials": int(g["n_trials"].sum()), "per_seed": vals})
+
+
+def summarize(rows: pd.DataFrame, extras: list[str], methods: list[str]) -> pd.DataFrame:
+    """One row per method x perturbation x suite x task x step, in the report's order (methods as given,
+    then suite, unperturbed first, task columns with the suite last, step)."""
+    keys = ["method", *CORE, *extras, *CELL]
+    if rows.empty:
+        return pd.DataFrame(columns=[*keys, "n_seeds", "seeds", "mean", "std", "ci_low", "ci_high", "ci",
+                                     "n_trials", "per_seed"])
+    out = rows.groupby(keys, sort=False, dropna=False)[["seed", "success", "ci_low", "ci_high", "n_trials"]] \
+        .apply(_over_seeds).reset_index().infer_objects()
+    order = out.assign(_m=out["method"].map(methods.index), _p=out["perturbation"] != NO_PERTURBATION,
+                       _t=out["task"] == SUITE_ROW)
+    return out.loc[order.sort_values(["_m", "suite", "_p", "perturbation", "_t", "task", "step"]).index] \
+        .reset_index(drop=True)
+
+
+def strata(rows: pd.DataFrame, perturbation: str, suite: str, task: str) -> pd.DataFrame:
+    """The per-task (per task x perturbation) rows a cell pools: what its bootstrap resamples."""
+    r = rows[(rows["suite"] == suite) & (rows["task"] != SUITE_ROW) & (rows["perturbation"] != PERTURBED_ALL)]
+    r = r[r["perturbation"] != NO_PERTURBATION] if perturbation == PERTURBED_ALL else r[r["perturbation"] == perturbation]
+    return r if task == SUITE_ROW else r[r["task"] == task]
+
+
+def counts(cell_rows: pd.DataFrame, keys: list[tuple]) -> np.ndarray:
+    """(seeds, strata, [trials, full, half]) of one method's stratum rows, strata in ``keys`` order
+    ((perturbation, task) pairs; absent ones count 0 trials)."""
+    seeds = sorted(set(cell_rows["seed"]), key=seed_key)
+    out = np.zeros((len(seeds), len(keys), 3), dtype=np.int64)
+    pos = {k: i for i, k in enumerate(keys)}
+    for r in cell_rows.itertuples():
+        out[seeds.index(r.seed), pos[(r.perturbation, r.task)]] = (r.n_trials, r.full, r.half)
+    return out
