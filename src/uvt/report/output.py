@@ -41,7 +41,7 @@ def _csv(rep: Report, name: str, df: pd.DataFrame | list[dict], columns: list[st
     df = pd.DataFrame(df) if not isinstance(df, pd.DataFrame) else df
     columns = columns or list(df.columns) or ["table"]
     rep.files[name] = rep.out / f"{name}.csv"
-    df.reindex(columns=columns).to_csv(rep.files[name], index=False)
+    df.reindex(columns=columns).to_csv(rep.files[name], index=False, lineterminator="\r\n")   # as csv.writer
 
 
 def _write_csvs(rep: Report) -> None:

@@ -1,15 +1,19 @@
 """Power before compute: how many seeds and evaluation episodes a comparison needs, from the spread that
 kept runs already measured.
 
-Model of one seed's success in a cell pooled over its tasks t (shares w_t of its m episodes), as the
-verdict's bootstrap treats it (tasks independent): Var = sigma2_seed + sigma2_episode / m with
-sigma2_seed = sum_t w_t^2 sb_t (training seed to seed) and sigma2_episode = sum_t w_t sw_t (one episode's
-score within a task). Per task, pooled over the conditions measured (each condition's own mean
-removed): sw_t = the within-seed variance of the episode scores (unbiased), sb_t = max(0, S_t^2 -
-mean(sw_t / n)), S_t^2 the variance of the seeds' task rates (method of moments). With k seeds of m
-episodes a side, the difference of two means has SE = sqrt(2 (sigma2_seed + sigma2_episode / m) / k); the
-half-width of its 95 % interval is z * SE and the power to find a true difference d "higher" is
-Phi(d / SE - z) (normal approximation of the bootstrap interval).
+One seed's success in a cell, pooled over its tasks t (shares w_t of its m episodes, tasks independent as
+the verdict's bootstrap treats them), has Var = sigma2_seed + sigma2_episode / m, with sigma2_seed =
+sum_t w_t^2 sb_t (training seed to seed) and sigma2_episode = sum_t w_t sw_t (one episode's score within a
+task). Per task, pooled over the conditions measured (each condition's own mean removed): sw_t = the
+within-seed variance of the episode scores (unbiased) and sb_t = max(0, S_t^2 - mean(sw_t / n)), S_t^2 the
+variance of the seeds' task rates (method of moments).
+
+With k seeds of m episodes (n a task) a side, the difference of the means varies with Vt = 2 (sigma2_seed
++ sigma2_episode / m) / k. The verdict's bootstrap (uvt.report.stats) is wider: it redraws episodes of
+seeds whose rates already hold their episode noise, and its seed level is the plug-in one, so its variance
+is Vb = 2 ((k - 1) / k (sigma2_seed + sigma2_episode / m) + (n - 1) / n sigma2_episode / m) / k. The expected
+half-width of the verdict's interval is h = z sqrt(Vb), and the power to call a true difference d "higher"
+is Phi((d - h) / sqrt(Vt)) (normal approximation; tests/report/test_stats.py checks it against the rule).
 
     from uvt.report.power import measure, design, cheapest
     comp = measure(["docs/results/runs/sweeps/target_ablation"], budget="early")
@@ -125,16 +129,17 @@ def measure_cost(rep: Report) -> Cost | None:
 
 def design(comp: Components, difference: float = 0.15, seeds: Sequence[int] = SEEDS,
            trials: Sequence[int] = TRIALS, level: float = 0.95, cost: Cost | None = None) -> pd.DataFrame:
-    """Per (seeds, trials per task) a side: the expected half-width of the interval of the difference,
-    the power to resolve ``difference``, and (with ``cost``) the seconds of one side's runs."""
+    """Per (seeds, trials per task) a side: the expected half-width of the verdict's interval, the power to
+    call a true ``difference`` higher, and (with ``cost``) the seconds of one side's runs."""
     z, tasks = norm.ppf(0.5 + level / 2), len(comp.per_task)
     rows = []
     for k in seeds:
         for t in trials:
             m = t * tasks
-            se = np.sqrt(2 * (comp.seed + comp.episode / m) / k)
-            rows.append({"seeds": k, "trials_per_task": t, "episodes": m, "half_width": z * se,
-                         "power": float(norm.cdf(difference / se - z)),
+            var = comp.seed + comp.episode / m
+            half = z * np.sqrt(2 * ((k - 1) / k * var + (t - 1) / t * comp.episode / m) / k)
+            rows.append({"seeds": k, "trials_per_task": t, "episodes": m, "half_width": half,
+                         "power": float(norm.cdf((difference - half) / np.sqrt(2 * var / k))),
                          "cost_s": k * (cost.train_s + cost.budgets * m * cost.episode_s) if cost else np.nan})
     return pd.DataFrame(rows)
 

@@ -50,7 +50,7 @@ def run_rows(runs: list[Run], extras: list[str]) -> tuple[pd.DataFrame, list[Iss
                     pooled[(r["suite"], r["task"])] = pooled.get((r["suite"], r["task"]), 0) + \
                         np.array([r["trials"], r["full"], r["half"]])
             rows += [_row(run, step, PERTURBED_ALL, s, t, *map(int, c)) for (s, t), c in pooled.items()]
-    cols = ["method", *CORE, *extras, "seed", *CELL, "n_trials", "full", "half", "success", "ci_low", "ci_high", "run"]
+    cols = ["method", *CORE, *extras, "seed", "step", "perturbation", "suite", "task", "n_trials", "full", "half", "success", "ci_low", "ci_high", "run"]
     return pd.DataFrame(rows, columns=cols), issues
 
 

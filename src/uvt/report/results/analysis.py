@@ -123,23 +123,23 @@ def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
                 ratio = demo and demo.get("msj") and demo.get("hf_fraction")
                 rows.append([name, *row, f"{m['msj'] / demo['msj']:.2f}×" if ratio else "—",
                              f"{m['hf_fraction'] / demo['hf_fraction']:.2f}×" if ratio else "—"])
-        rows += [[", ".join(names) if len(names) < len(s.smoothness) else f"all {len(names)} runs", *row, "1", "1"]
+        rows += [[", ".join(names) if len(names) < len(s.smoothness) else f"all {len(names)} runs", *row, "1.00×", "1.00×"]
                  for row, names in demos.items()]
         out += ["Smoothness of the actions the policy executes open-loop on held-out demos, and of the demos "
                 "themselves (lower = smoother; ÷ demos: relative to the demonstrations'):", "",
                 markdown(["run", "series", "trajectories", "steps", "norm. mean sq. jerk", "high-band energy",
                           "jerk ÷ demos", "high-band ÷ demos"], rows, [False, False] + [True] * 6)]
-        groups = s.groups()
-        if groups:
-            out += ["The policy's normalised jerk by group, mean [95 % t-CI] over runs; the difference's interval "
-                    "from a bootstrap over runs (one value per run, no episode level):", "",
-                    markdown(["group", "baseline", "jerk", "baseline jerk", "ratio", "Δ jerk", "95 % CI of Δ",
-                              "P(smoother)", "verdict"],
-                             [[g, b, jerk_cell(s.jerk[g]) if g in s.jerk else "no run yet",
-                               jerk_cell(s.jerk[b]) if b in s.jerk else "no run yet",
-                               *([f"{sum(s.jerk[g]) / len(s.jerk[g]) / (sum(s.jerk[b]) / len(s.jerk[b])):.2f}",
-                                  f"{d.delta:+.3f}", f"[{d.low:+.3f}, {d.high:+.3f}]",
-                                  f"{1 - d.p_improve:.2f}", smooth_verdict(d)] if d else ["—"] * 5)]
-                              for g, b, d in groups], [False, False, True, True, True, True, False, True, False])]
+    groups = s.groups() if s.jerk else []
+    if groups:
+        out += ["The policy's normalised jerk by group, mean [95 % t-CI] over runs; the difference's interval "
+                "from a bootstrap over runs (one value per run, no episode level):", "",
+                markdown(["group", "baseline", "jerk", "baseline jerk", "ratio", "Δ jerk", "95 % CI of Δ",
+                          "P(smoother)", "verdict"],
+                         [[g, b, jerk_cell(s.jerk[g]) if g in s.jerk else "no run yet",
+                           jerk_cell(s.jerk[b]) if b in s.jerk else "no run yet",
+                           *([f"{sum(s.jerk[g]) / len(s.jerk[g]) / (sum(s.jerk[b]) / len(s.jerk[b])):.2f}",
+                              f"{d.delta:+.3f}", f"[{d.low:+.3f}, {d.high:+.3f}]",
+                              f"{1 - d.p_improve:.2f}", smooth_verdict(d)] if d else ["—"] * 5)]
+                          for g, b, d in groups], [False, False, True, True, True, True, False, True, False])]
     out += [*s.figures, ""] if s.figures else []
     return out + (["Not run yet: " + "; ".join(s.missing) + ".", ""] if s.missing else [])

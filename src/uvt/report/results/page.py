@@ -67,9 +67,12 @@ def power_section(pw: dict, s: ReportSection, title: str, page: Page) -> list[st
                       for r in comp.per_task.itertuples()], [False, True, True, True]),
             f"Pooled over the tasks: **σ²_seed = {comp.seed:.4f}** (sd {sd(comp.seed)} points of a seed's success from "
             f"training alone) and **σ²_episode = {comp.episode:.4f}** (sd {sd(comp.episode)} points of one episode). "
-            f"With k seeds of m episodes a side, the difference has SE = √(2 (σ²_seed + σ²_episode / m) / k); the "
-            f"table gives ± the half-width of its {100 * LEVEL:.0f} % interval and the power to find a true "
-            f"difference of {100 * d:.0f} points higher (normal approximation):", ""]
+            f"With k seeds of m episodes (n a task) a side, the difference of the means varies with Vt = 2 (σ²_seed "
+            f"+ σ²_episode / m) / k. The verdict's bootstrap is wider (it redraws the episodes of seeds whose rates "
+            f"already hold their episode noise, so it errs on the side of *not resolved*): Vb = 2 ((k − 1) / k "
+            f"(σ²_seed + σ²_episode / m) + (n − 1) / n · σ²_episode / m) / k. The table gives ± the expected "
+            f"half-width h = z √Vb of its {100 * LEVEL:.0f} % interval and the power Φ((d − h) / √Vt) to call a true "
+            f"difference d of {100 * d:.0f} points higher:", ""]
     trials = list(dict.fromkeys(table["trials_per_task"]))
     out.append(markdown(["seeds"] + [f"{t} trials/task ({t * len(comp.per_task)} episodes)" for t in trials],
                         [[str(k)] + [f"±{100 * r.half_width:.1f}, {100 * r.power:.0f} %" for r in

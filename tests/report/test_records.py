@@ -3,6 +3,7 @@
 The sweep is test_report.py's fake one (Hydra-composed configs, evaluation tables written by
 EvalResults.write); a record must give the report the same numbers as the run it was kept from."""
 
+import csv
 import json
 import os
 import shutil
@@ -38,7 +39,7 @@ def _sweep(root):
 
 
 def _summary(rep):
-    return sorted((r["method"], r["task"], r["step"], round(r["mean"], 9), r["n_seeds"]) for r in rep.summary)
+    return sorted((r.method, r.task, r.step, round(r.mean, 9), r.n_seeds) for r in rep.summary.itertuples())
 
 
 def test_a_record_gives_the_report_the_same_numbers_and_keeps_no_checkpoint(tmp_path):
@@ -187,3 +188,38 @@ def test_a_one_point_launch_does_not_replace_the_kept_grid(tmp_path):
     keep(live, rec)
     assert (rec / "multirun.yaml").read_text() == whole
     assert build_report([rec], tmp_path / "r").issues == []       # the 4-point grid, all 4 kept
+
+
+def test_kept_records_store_paths_relative_to_the_repository(tmp_path):
+    """A run made in another checkout (its status.json and metrics.json name that machine's absolute paths)
+    is kept with those paths relative to the repository, and the report reads old and new records alike."""
+    root = tmp_path / "repo"
+    live = _sweep(root / "outputs" / "sweeps" / "abl")
+    job = live / f"{PREFIX},seed=0,target=uvt"
+    elsewhere = "/home/someone/uvt"                          # the checkout the job ran in
+    st = json.loads((job / "status.json").read_text())
+    (job / "status.json").write_text(json.dumps({**st, "run_dir": f"{elsewhere}/outputs/sweeps/abl/{job.name}"}))
+    m = json.loads((job / "metrics.json").read_text())
+    m["stages"] = {"demos": {"path": f"{elsewhere}/.cache/uvt/demos/abc", "hit": True},
+                   "policy": {"path": f"{elsewhere}/outputs/sweeps/abl/{job.name}/policy.ckpt"},
+                   "other": {"path": "/opt/elsewhere/file"}}      # outside any repository: left as it is
+    (job / "metrics.json").write_text(json.dumps(m))
+    mr = OmegaConf.load(live / "multirun.yaml")
+    mr.hydra.runtime.cwd = str(root)
+    OmegaConf.save(mr, live / "multirun.yaml")
+    old = build_report([live], tmp_path / "old")
+    rec = root / "docs" / "results" / "runs" / "sweeps" / "abl"
+    keep(live, rec, root=root)
+    kept = json.loads((rec / job.name / "status.json").read_text())
+    assert kept["run_dir"] == f"outputs/sweeps/abl/{job.name}"
+    stages = json.loads((rec / job.name / "metrics.json").read_text())["stages"]
+    assert [stages[k]["path"] for k in ("demos", "policy", "other")] == [
+        ".cache/uvt/demos/abc", f"outputs/sweeps/abl/{job.name}/policy.ckpt", "/opt/elsewhere/file"]
+    assert OmegaConf.load(rec / "multirun.yaml").hydra.runtime.cwd == "."
+    assert str(root) not in "".join(p.read_text() for p in rec.rglob("*") if p.is_file())
+    assert {k.action for k in keep(live, rec, root=root)} == {"unchanged"}     # kept as it would be again
+    new = build_report([rec], tmp_path / "new", root=root)
+    assert _summary(new) == _summary(old) and [i.why for i in new.issues] == [i.why for i in old.issues]
+    with (new.files["success_by_run"]).open() as f:          # the report's CSVs are relative to the root too
+        assert {r["run_dir"] for r in csv.DictReader(f)} == {f"docs/results/runs/sweeps/abl/{d.name}"
+                                                            for d in rec.iterdir() if d.is_dir()}

@@ -24,7 +24,7 @@ from uvt.eval.metrics import EpisodeRecord, EvalResults, wilson_interval
 from uvt.report import ReportError, build_report, student_t_interval
 from uvt.report.__main__ import main as report_main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONF = ROOT / "conf"
 SUITE = "single_arm"
 TASKS = ["Lift", "Stack"]
@@ -42,6 +42,12 @@ COUNTS = {
     ("uvt", 1, 8): {"Lift": (10, 9, 1), "Stack": (10, 8, 0)},
     ("two_head", 0, 4): {"Lift": (10, 3, 1), "Stack": (10, 1, 1)},
 }
+
+
+def md_rows(text):
+    """The cells of every Markdown table row in ``text`` (separator lines left out), stripped."""
+    rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in text.splitlines() if ln.startswith("|")]
+    return [r for r in rows if not all(set(c) <= set(":-") for c in r)]
 
 
 def _compose(overrides, hydra=False):
@@ -113,7 +119,7 @@ def sweep(tmp_path_factory):
 
 def _summary_row(rep, method, task, step, pert="none"):
     want = (method, task, step, pert)
-    rows = [r for r in rep.summary if (r["method"], r["task"], r["step"], r["perturbation"]) == want]
+    rows = [r for r in rep.summary.to_dict("records") if (r["method"], r["task"], r["step"], r["perturbation"]) == want]
     assert len(rows) == 1, (method, task, step, rows)
     return rows[0]
 
@@ -144,7 +150,8 @@ def test_mean_and_student_t_ci_over_seeds(sweep, target, step, task):
         per_seed.append(_score(c if task == "(suite)" else {task: c[task]}))
     row = _summary_row(rep, method, task, step)
     mean, lo, hi = _expected_t(per_seed)
-    assert (row["n_seeds"], row["seeds"], row["ci"]) == (2, "0 1", "student_t")
+    assert (row["n_seeds"], row["seeds"], row["ci"]) == (2, (0, 1), "student_t")
+    assert row["per_seed"] == pytest.approx(per_seed)      # numbers, not a string
     assert row["mean"] == pytest.approx(mean) and row["ci_low"] == pytest.approx(lo)
     assert row["ci_high"] == pytest.approx(hi)
 
@@ -199,15 +206,15 @@ def test_student_t_interval_matches_scipy():
 def test_table_iii_and_table_i_layout(sweep):
     _, rep = sweep
     md = rep.files["report"].read_text()
-    t3 = md.split("## Table III layout")[1].split("\n## ")[0]
-    lines = [ln for ln in t3.splitlines() if ln.startswith("|")]
-    assert lines[0] == "| target | LAM | head | seeds | @ 4 steps | @ 8 steps |"
-    assert [ln.split("|")[1].strip() for ln in lines[2:]] == ["action", "two_head", "uvt"]   # the paper's order
+    t3 = md_rows(md.split("## Table III layout")[1].split("\n## ")[0])
+    assert t3[0] == ["target", "LAM", "head", "seeds", "@ 4 steps", "@ 8 steps"]
+    assert [r[0] for r in t3[1:]] == ["action", "two_head", "uvt"]   # the paper's order
     r = _summary_row(rep, "uvt+univla_like / flow_matching", "(suite)", 8)
-    assert f"| {100 * r['mean']:.1f} [{100 * r['ci_low']:.1f}, {100 * r['ci_high']:.1f}] |" in lines[4]
-    assert "| — |" in lines[3]              # the running two-head job has no step-8 evaluation yet
-    t1 = md.split("## Table I layout")[1].split("\n## ")[0]
-    assert "| head | target | LAM | seeds | Lift @ 4 | Lift @ 8 | Stack @ 4 | Stack @ 8 | suite @ 4 | suite @ 8 |" in t1
+    assert t3[3][5] == f"{100 * r['mean']:.1f} [{100 * r['ci_low']:.1f}, {100 * r['ci_high']:.1f}]"
+    assert t3[2][5] == "—"                 # the running two-head job has no step-8 evaluation yet
+    t1 = md_rows(md.split("## Table I layout")[1].split("\n## ")[0])
+    assert t1[0] == ["head", "target", "LAM", "seeds", "Lift @ 4", "Lift @ 8", "Stack @ 4", "Stack @ 8", "suite @ 4",
+                     "suite @ 8"]
     assert "Perturbed" not in md            # no perturbed results, no perturbed block
     assert "\n## Success vs training step" in md and "(success_vs_step.png)" in md
     assert "python -m uvt.report test" in md
@@ -216,11 +223,11 @@ def test_table_iii_and_table_i_layout(sweep):
 def test_missing_and_unfinished_are_listed(sweep):
     root, rep = sweep
     md = rep.files["report"].read_text()
-    missing = md.split("## Missing / unfinished")[1].split("\n## ")[0]
+    missing = md_rows(md.split("## Missing / unfinished")[1].split("\n## ")[0])
     prefix = "data.tasks=[Lift,Stack],eval.every_steps=[4]"
-    assert f"| {prefix},seed=2,target=action | status.json: failed: RuntimeError: boom |" in missing
-    assert f"| {prefix},seed=0,target=two_head | not evaluated at step 8 yet (eval/results_8.csv missing) |" in missing
-    assert "status.json: running" in missing
+    assert [f"{prefix},seed=2,target=action", "status.json: failed: RuntimeError: boom"] in missing
+    assert [f"{prefix},seed=0,target=two_head", "not evaluated at step 8 yet (eval/results_8.csv missing)"] in missing
+    assert any("status.json: running" in why for _where, why in missing[1:])
     # the grid point target=uvt, seed=2 was never launched: named with the directory Hydra would give it
     grid = [i for i in rep.issues if i.kind == "grid"]
     assert [Path(i.where).name for i in grid] == [f"{prefix},seed=2,target=uvt"]
@@ -274,7 +281,7 @@ def test_default_out_dir_and_cli(sweep, tmp_path, capsys):
     assert "wrote" in capsys.readouterr().err
     # --finished-only drops the running two-head job (and says so)
     rep = build_report([root], tmp_path / "fin", finished_only=True)
-    assert not any(r["method"].startswith("two_head") for r in rep.summary)
+    assert not any(m.startswith("two_head") for m in rep.summary["method"])
     assert any("--finished-only" in i.why for i in rep.issues)
     assert build_report([root / "data.tasks=[Lift,Stack],eval.every_steps=[4],seed=0,target=uvt"]).out == \
         root / "data.tasks=[Lift,Stack],eval.every_steps=[4],seed=0,target=uvt" / "report"
@@ -347,7 +354,7 @@ def test_report_on_a_real_two_seed_smoke_sweep(real_sweep):
         mean, lo, hi = _expected_t(vals) if len(set(vals)) > 1 else (vals[0], vals[0], vals[0])
         assert (float(r["mean"]), float(r["ci_low"]), float(r["ci_high"])) == pytest.approx((mean, lo, hi))
     assert (out / "success_vs_step.png").stat().st_size > 5000
-    assert "| flow_matching | uvt | univla_like | 0 1 | " in md
+    assert ["flow_matching", "uvt", "univla_like", "0 1"] in [r[:4] for r in md_rows(md)]
     assert not math.isnan(float(summ[0]["mean"]))
 
 

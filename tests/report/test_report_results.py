@@ -14,57 +14,26 @@ from types import SimpleNamespace
 
 import pytest
 import yaml
-from scipy import stats
-from test_report import COUNTS, _job, _score
+from test_report import COUNTS, _job, _score, md_rows
 
-from uvt.eval.metrics import wilson_interval
 from uvt.report import ReportError
-from uvt.report import findings as F
-from uvt.report.results import (_times_line, _untimed_done, build_results, job_intervals, job_statuses,
-                                job_times, load_spec, machine_time)
+from uvt.report.compare import pairs
+from uvt.report.results import build_results, job_intervals, job_statuses, job_times, load_spec, machine_time
+from uvt.report.results.analysis import AnalysisSection, render_analysis
+from uvt.report.results.sections import Page
+from uvt.report.results.times import times_line, untimed_done
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PREFIX = "data.tasks=[Lift,Stack],eval.every_steps=[4]"
-
-
-def _row(mean, lo, hi, per_seed, n_trials=30, ci="student_t"):
-    return {"mean": mean, "ci_low": lo, "ci_high": hi, "per_seed": " ".join(map(str, per_seed)),
-            "n_seeds": len(per_seed), "n_trials": n_trials, "ci": ci}
-
-
-def test_verdicts_use_the_hull_of_the_seed_and_episode_intervals():
-    zero = _row(0.0, 0.0, 0.0, [0.0, 0.0, 0.0])            # three seeds agree: the t-interval is a point
-    small = _row(0.1, 0.1, 0.1, [0.1, 0.1, 0.1])
-    c = F.Comparison("uvt", "action", "s", "(suite)", "none", 4, small, zero)
-    # the t-intervals do not overlap, but 3 of 30 episodes vs 0 of 30 cannot tell them apart
-    assert F.verdict_interval(zero) == (0.0, pytest.approx(wilson_interval(0, 30)[1]))
-    assert c.verdict == F.OVERLAP
-    high = _row(0.9, 0.85, 0.95, [0.85, 0.9, 0.95])
-    assert F.Comparison("uvt", "action", "s", "(suite)", "none", 4, high, zero).verdict == F.HIGHER
-    assert F.Comparison("uvt", "action", "s", "(suite)", "none", 4, zero, high).verdict == F.LOWER
-    a, b = _row(0.5, 0.2, 0.8, [0.3, 0.5, 0.7]), _row(0.2, 0.0, 0.5, [0.1, 0.2, 0.3])
-    cmp = F.Comparison("uvt", "action", "s", "(suite)", "none", 4, a, b)
-    assert cmp.welch_p == pytest.approx(stats.ttest_ind([0.3, 0.5, 0.7], [0.1, 0.2, 0.3], equal_var=False).pvalue)
-    assert cmp.diff == pytest.approx(0.3)
-    assert "+30.0 points" in F.sentence(cmp) and "intervals overlap" in F.sentence(cmp)
-    # the sentence names the interval the verdict used where it is wider than the t-interval shown
-    lo, hi = wilson_interval(3, 30)
-    assert f"judged on [{100 * lo:.1f} %, {100 * hi:.1f} %], widened by the Wilson interval of its 30 pooled trials" \
-        in F.sentence(c)
-    assert "judged on" not in F.sentence(cmp)      # both t-intervals already hold their Wilson intervals
-    single = _row(0.5, 0.2, 0.8, [0.5], ci="wilson_1_seed")
-    assert F.Comparison("uvt", "action", "s", "(suite)", "none", 4, single, b).welch_p is None
 
 
 def test_compare_pairs_each_method_with_the_baseline_of_its_head():
     labels = {"action / reg": {"target": "action", "head": "reg"}, "uvt / reg": {"target": "uvt", "head": "reg"},
               "action / flow": {"target": "action", "head": "flow"}, "uvt / flow": {"target": "uvt", "head": "flow"}}
-    summary = [{"method": m, "perturbation": "none", "suite": "s", "task": "(suite)", "step": 4,
-                **_row(0.1 * i, 0.0, 0.2 * i, [0.1 * i, 0.1 * i])} for i, m in enumerate(labels, 1)]
-    comps = F.compare(summary, labels, {"target": "action"}, [{"target": "uvt"}])
-    assert {(c.method, c.baseline) for c in comps} == {("uvt / reg", "action / reg"), ("uvt / flow", "action / flow")}
+    assert set(pairs(labels, {"target": "action"}, [{"target": "uvt"}])) == {("uvt / reg", "action / reg"),
+                                                                            ("uvt / flow", "action / flow")}
     with pytest.raises(ReportError, match="2 baselines"):
-        F.compare(summary, labels, {"target": "action"}, [{"target": "uvt"}], within=())
+        pairs(labels, {"target": "action"}, [{"target": "uvt"}], within=())
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +78,15 @@ def repo(tmp_path_factory):
         {"id": "later", "kind": "report", "title": "Later sweep", "dirs": ["outputs/sweeps/later"],
          "commands": ["python train.py -m +sweep=later"]},
         {"id": "analysis", "kind": "analysis", "title": "Analysis",
-         "runs": [{"name": "one", "dir": "outputs/one"}, {"name": "two", "dir": "outputs/two", "do": ["tsne"]}]}]}
+         "runs": [{"name": "one", "dir": "outputs/one"}, {"name": "two", "dir": "outputs/two", "do": ["tsne"]}]}],
+        "claims": [{"claim": "UVT beats action early", "paper": "95.0 vs 78.8 (Table I)", "section": "abl",
+                    "method": {"target": "uvt"}, "baseline": {"target": "action"}, "budget": "early"},
+                   {"claim": "UVT beats action on Lift, late", "paper": "none", "section": "abl", "task": "Lift",
+                    "method": {"target": "uvt"}, "baseline": {"target": "action"}, "budget": "late"},
+                   {"claim": "u_t groups tasks", "paper": "t-SNE figure", "section": "analysis",
+                    "measure": "clustering"}],
+        "power": {"section": "abl", "budget": "early", "difference": 0.15, "seeds": [2, 3, 40],
+                  "trials_per_task": [10, 100]}}
     (root / "docs" / "results.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
     page = build_results("docs/results.yaml", root=root)
     return root, page, page.read_text()
@@ -119,12 +96,52 @@ def test_page_layout_and_run_section(repo):
     root, page, text = repo
     assert page == root / "docs" / "results.md"
     heads = [line for line in text.splitlines() if line.startswith("## ")]
-    assert heads == ["## At a glance", "## Default run", "## Ablation", "## Later sweep", "## Analysis"]
+    assert heads == ["## Claims", "## Statistics", "## Default run", "## Ablation", "## Later sweep", "## Analysis"]
     assert "Intro prose." in text and "python train.py +experiment=uvt_pi05" in text
-    assert "| demos | computed | 12 |" in text and "| policy | cache hit | 3 |" in text and "**15**" in text
+    run = md_rows(text.split("## Default run")[1].split("## Ablation")[0])
+    assert ["demos", "computed", "12"] in run and ["policy", "cache hit", "3"] in run and ["**sum**", "", "**15**"] in run
     assert "| Lift | 55.0 % |" in text and "[results_8.md](results/default_run/results_8.md)" in text
-    glance = text.split("## At a glance")[1].split("## Default run")[0]
-    assert re.search(r"Compute: the \d+ timed jobs on this page ran \*\*[^*]+\*\* of machine time", glance)
+    top = text.split("## Default run")[0]
+    assert re.search(r"Compute: the \d+ timed jobs on this page ran \*\*[^*]+\*\* of machine time", top)
+
+
+def _suite(target, step):
+    return [_score(COUNTS[(target, s, step)]) for s in (0, 1)]
+
+
+def test_claims_table_names_the_paper_ours_and_the_verdict(repo):
+    _, _, text = repo
+    rows = md_rows(text.split("## Claims")[1].split("## Statistics")[0])
+    assert rows[0] == ["claim", "paper", "ours: Δ [95 % CI]", "verdict", "seeds × episodes", "section"]
+    early, lift, cluster = rows[1:]
+    diff = 100 * (sum(_suite("uvt", 4)) - sum(_suite("action", 4))) / 2
+    assert early[:2] == ["UVT beats action early", "95.0 vs 78.8 (Table I)"]
+    assert early[2].startswith(f"{diff:+.1f} [") and "suite @ 4" in early[2]
+    assert early[3].strip("*") in ("higher", "lower", "not resolved") and early[4] == "2 × 20 vs 2 × 20"
+    assert early[5] == "[Ablation](#ablation)"
+    lift_diff = 100 * (sum(COUNTS[("uvt", s, 8)]["Lift"][1] + 0.5 * COUNTS[("uvt", s, 8)]["Lift"][2] for s in (0, 1))
+                       - sum(COUNTS[("action", s, 8)]["Lift"][1] + 0.5 * COUNTS[("action", s, 8)]["Lift"][2]
+                             for s in (0, 1))) / 20
+    assert lift[2].startswith(f"{lift_diff:+.1f} [") and "Lift @ 8" in lift[2] and lift[4] == "2 × 10 vs 2 × 10"
+    # one MVAE: its seed-to-seed spread is unknown, whatever the numbers
+    assert cluster[2].startswith("silhouette +0.300 (0.400 vs 0.100); k-NN accuracy -0.050 (0.900 vs 0.950)")
+    assert cluster[3] == "not resolved (1 MVAE)" and cluster[4] == "1 MVAE × 40 points"
+
+
+def test_power_section_is_computed_from_the_runs(repo):
+    from uvt.report import collect
+    from uvt.report.power import design, measure
+
+    root, _, text = repo
+    st = text.split("### How many seeds and episodes")[1].split("## Default run")[0]
+    comp = measure(collect([root / "outputs" / "sweeps" / "abl"]), "early")
+    assert f"σ²_seed = {comp.seed:.4f}" in st and f"σ²_episode = {comp.episode:.4f}" in st
+    table = design(comp, 0.15, [2, 3, 40], [10, 100])
+    rows = {r[0]: r[1:] for r in md_rows(st) if r[0].isdigit()}
+    assert sorted(rows, key=int) == ["2", "3", "40"]
+    r = table[(table.seeds == 40) & (table.trials_per_task == 100)].iloc[0]
+    assert rows["40"][1] == f"±{100 * r.half_width:.1f}, {100 * r.power:.0f} %"
+    assert "Measured design (2 seeds × 10 trials per task)" in st and "Cheapest design reaching 80 % power" in st
 
 
 def test_report_section_tables_times_and_verdicts(repo):
@@ -133,20 +150,20 @@ def test_report_section_tables_times_and_verdicts(repo):
     # the sweep's own report, next to the page
     assert (root / "docs" / "results" / "abl" / "report.md").is_file()
     assert "(results/abl/success_vs_step.png)" in sec
-    # wall time: the jobs' total_seconds (both attempts), not the last attempt's seconds
-    assert "**13 min 22 s** summed over the jobs that ended (4 done)" in sec      # 2 x (200 + 201) s
-    assert "2 cores of Test CPU, no GPU (host box) — 4 job(s)" in sec
+    # provenance is the section's footnote; wall time: the jobs' total_seconds (both attempts)
+    note = next(line for line in sec.splitlines() if line.startswith("[^abl]: "))
+    assert "**13 min 22 s** summed over the jobs that ended (4 done)" in note      # 2 x (200 + 201) s
+    assert "2 cores of Test CPU, no GPU (host box) — 4 job(s)" in note
     assert "ran while another job ran" not in sec           # the fixture's jobs ran one after the other
     # the suite cell of uvt at step 8 is the mean over seeds of the scores the counts give
-    uvt8 = [_score(COUNTS[("uvt", s, 8)]) for s in (0, 1)]
-    act8 = [_score(COUNTS[("action", s, 8)]) for s in (0, 1)]
+    uvt8, act8 = _suite("uvt", 8), _suite("action", 8)
     assert f"{100 * sum(uvt8) / 2:.1f} [" in sec
-    diff = 100 * (sum(uvt8) - sum(act8)) / 2
-    bullets = [line for line in sec.splitlines() if line.startswith("* ") and "@ 8 steps" in line]
-    assert len(bullets) == 1 and f"{diff:+.1f} points" in bullets[0]
-    summary_rows = [line for line in text.split("## At a glance")[1].split("## Default run")[0].splitlines()
-                    if line.startswith("| [Ablation]")]
-    assert len(summary_rows) == 1 and summary_rows[0].count("|") == 5
+    comps = md_rows(sec.split("**Comparisons**")[1])
+    assert comps[0][:5] == ["cell", "method", "baseline", "seeds × episodes", "Δ (points)"]
+    row = next(r for r in comps if r[0] == "suite @ 8")
+    assert row[1:3] == [f"{100 * sum(uvt8) / 2:.1f}", f"{100 * sum(act8) / 2:.1f}"]
+    assert row[4] == f"{100 * (sum(uvt8) - sum(act8)) / 2:+.1f}"
+    assert len([r for r in comps if r[0].startswith("suite @")]) == 2    # tasks: ["(suite)"] only
 
 
 def test_jobs_run_side_by_side_are_named(tmp_path):
@@ -167,11 +184,11 @@ def test_jobs_run_side_by_side_are_named(tmp_path):
     c = job("c", "box", "01:30:00", "02:00:00")                 # starts as b ends
     d = job("d", "other", "00:10:00", "00:20:00")               # same time as a, another machine
     others = job_intervals(job_statuses([tmp_path]))
-    t = job_times(SimpleNamespace(runs=[a, c, d]), others)
+    t = job_times([a, c, d], others)
     assert t["side_by_side"] == 1 and t["jobs"] == 3
     assert t["machines"] == {"2 cores of Test CPU (torch on 1 thread), no GPU (host box)": 1,
                              "2 cores of Test CPU, no GPU (host box)": 1, "2 cores of Test CPU, no GPU (host other)": 1}
-    assert "1 job(s) ran while another job ran on the same machine" in _times_line(t)
+    assert "1 job(s) ran while another job ran on the same machine" in times_line(t)
     # machine time: a and b overlap (00:00-01:30 on box), c follows (to 02:00), d runs on another host
     spent = machine_time(others + others[:1])            # a job listed twice (two sections) counts once
     assert spent == {"jobs": 4, "hosts": 2, "summed": (60 + 60 + 30 + 10) * 60.0, "machine": (120 + 10) * 60.0}
@@ -179,9 +196,9 @@ def test_jobs_run_side_by_side_are_named(tmp_path):
     (tmp_path / "restored" / "status.json").write_text(json.dumps(
         {"state": "done", "started": "2026-01-01T00:00:00", "finished": "2026-01-01T05:00:00", "restored_from": "x"}))
     statuses = job_statuses([tmp_path])
-    assert job_intervals(statuses) == others and _untimed_done(statuses) == 1
-    assert job_times(SimpleNamespace(runs=[a, b]), others)["side_by_side"] == 2
-    assert job_times(SimpleNamespace(runs=[a, b]))["side_by_side"] == 0   # nothing to compare against
+    assert job_intervals(statuses) == others and untimed_done(statuses) == 1
+    assert job_times([a, b], others)["side_by_side"] == 2
+    assert job_times([a, b])["side_by_side"] == 0   # nothing to compare against
 
 
 def test_unrun_sweep_and_analysis(repo):
@@ -189,9 +206,11 @@ def test_unrun_sweep_and_analysis(repo):
     later = text.split("## Later sweep")[1].split("## Analysis")[0]
     assert "**Not run yet.**" in later and "python train.py -m +sweep=later" in later
     an = text.split("## Analysis")[1]
-    assert "| one | task | u_t | 32 | 0.400 | 0.900 | 0.500 | 40 |" in an
+    assert ["one", "task", "u_t", "32", "0.400", "0.900", "0.500", "40"] in md_rows(an)
     assert "the two measures disagree" in an                 # u wins the silhouette, a the k-NN accuracy
-    assert "0.25× the demonstrations' normalised jerk" in an
+    smooth = md_rows(an.split("Smoothness of the actions")[1])
+    assert smooth[0][-2:] == ["jerk ÷ demos", "high-band ÷ demos"]
+    assert ["one", "policy (uvt target)", "5", "50", "1.000", "0.100", "0.25×", "0.50×"] in smooth
     assert (root / "docs" / "results" / "analysis" / "one" / "tsne.json").is_file()    # kept next to the page
     assert "Not run yet: `tsne` of two (`python -m uvt.analysis.tsne run_dir=outputs/two`)" in an
 
@@ -237,16 +256,16 @@ def test_the_repositorys_spec_is_valid():
                 assert any(d.endswith(f"sweeps/{name}") for d in sec["dirs"]), (sec["id"], name)
 
 
-def test_smoothness_groups_compare_seed_means():
-    from uvt.report.results import _group_notes
+def test_smoothness_groups_compare_seed_means(tmp_path):
     from uvt.report.stats import student_t_interval
 
-    spec = {"baseline": "action", "against": ["uvt", "two_head"]}
-    notes = _group_notes(spec, {"action": [2.0, 2.2, 1.8], "uvt": [1.0, 1.1, 0.9]})
+    page = Page(tmp_path / "results.md", tmp_path, tmp_path / "results")
+    spec = {"title": "An", "smoothness_compare": {"baseline": "action", "against": ["uvt", "two_head"]}}
+    rows = lambda jerk: md_rows("\n".join(render_analysis(AnalysisSection(spec, jerk=jerk), page)))  # noqa: E731
+    got = {r[0]: r for r in rows({"action": [2.0, 2.2, 1.8], "uvt": [1.0, 1.1, 0.9]})}
     m, lo, hi = student_t_interval([1.0, 1.1, 0.9])
-    assert f"uvt vs action: **smoother**: {m:.3f} [{lo:.3f}, {hi:.3f}] (3 runs)" in notes[2]
-    assert "ratio 0.50" in notes[2] and "two_head: no run yet" in notes[3]
-    notes = _group_notes(spec, {"action": [2.0, 1.0, 3.0], "uvt": [1.5, 2.5, 2.0]})
-    assert "intervals overlap" in notes[2]
-    assert "one run on a side" in _group_notes(spec, {"action": [2.0], "uvt": [1.0, 1.2]})[2]
-    assert "no run of the baseline group 'action'" in _group_notes(spec, {"uvt": [1.0]})[0]
+    assert got["uvt"][2] == f"{m:.3f} [{lo:.3f}, {hi:.3f}] (3 runs)" and got["uvt"][4] == "0.50"
+    assert got["uvt"][7:] == ["1.00", "**smoother**"]     # every uvt run below every action run
+    assert got["two_head"][2] == "no run yet"
+    assert rows({"action": [2.0, 1.0, 3.0], "uvt": [1.5, 2.5, 2.0]})[1][8] == "not resolved"
+    assert rows({"action": [2.0], "uvt": [1.0, 1.2]})[1][8] == "not resolved (1 seed)"

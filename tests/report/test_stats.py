@@ -1,0 +1,122 @@
+"""The verdict rule (uvt.report.stats) and the power calculation (uvt.report.power) on constructed data
+whose answer is known: a clear difference, no difference, one seed, seeds that agree, and data simulated
+from known variance components (the rule's error rate, and the power the design predicts)."""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from uvt.report.power import Cost, cheapest, components, design
+from uvt.report.stats import HIGHER, LOWER, UNRESOLVED, difference, prob_improvement, seed_difference
+
+
+def cells(*seeds, trials=20):
+    """counts (seeds, tasks, [trials, full, half]) from each seed's full successes per task."""
+    return np.array([[(trials, f, 0) for f in s] for s in seeds], dtype=np.int64)
+
+
+def test_a_clear_difference_is_higher_and_its_mirror_lower():
+    a = cells([18], [17], [19], [18], [18])        # 90 % vs 20 %, five seeds a side
+    b = cells([4], [3], [5], [4], [4])
+    d = difference(a, b, "clear")
+    assert d.delta == pytest.approx(0.7) and 0 < d.low < 0.7 < d.high and d.verdict == HIGHER
+    assert d.p_improve == 1.0 and d.seeds == (5, 5)
+    m = difference(b, a, "clear")
+    assert m.verdict == LOWER and m.p_improve == 0.0
+
+
+def test_no_difference_is_not_resolved():
+    a = cells([10, 4], [12, 6], [8, 5])
+    d = difference(a, a.copy(), "same")
+    assert d.delta == 0 and d.low < 0 < d.high and d.verdict == UNRESOLVED
+    assert d.p_improve == pytest.approx(0.5)
+
+
+def test_one_seed_is_not_resolved_whatever_the_interval():
+    # the episodes alone separate them (20/20 vs 0/20), but nothing says how another seed would do
+    d = difference(cells([20]), cells([0]), "one")
+    assert d.low > 0 and d.verdict == f"{UNRESOLVED} (1 seed)"
+    assert difference(cells([20], [19]), cells([0]), "one").verdict == f"{UNRESOLVED} (1 seed)"
+
+
+def test_seeds_that_agree_still_carry_their_trial_noise():
+    # three seeds at 1/10 vs three at 0/10: a bootstrap over seeds alone gives [+10, +10] points ("higher");
+    # redrawing each seed's episodes shows that 3 of 30 episodes cannot tell them apart
+    d = difference(cells([1], [1], [1], trials=10), cells([0], [0], [0], trials=10), "agree")
+    assert d.low <= 0 < d.high and d.verdict == UNRESOLVED
+    zero = difference(cells([0], [0], [0]), cells([0], [0], [0]), "zero")
+    assert (zero.low, zero.high, zero.verdict) == (0.0, 0.0, UNRESOLVED)   # exactly 0 is not "lower"
+
+
+def test_the_seed_to_seed_spread_widens_the_interval():
+    steady = cells([50], [50], [50], [50], trials=100)           # 50 % on every seed
+    spread = cells([90], [10], [90], [10], trials=100)           # 50 % on average, seeds far apart
+    base = cells([30], [30], [30], [30], trials=100)
+    assert difference(steady, base, "k").verdict == HIGHER
+    assert difference(spread, base, "k").verdict == UNRESOLVED
+
+
+def test_strata_are_pooled_by_episodes_and_the_draws_are_seeded():
+    a, b = cells([10, 2], [14, 4], [12, 0]), cells([6, 2], [8, 2], [7, 1])
+    d = difference(a, b, "cell")
+    assert d.delta == pytest.approx(((12 + 18 + 12) - (8 + 10 + 8)) / 120)
+    assert d == difference(a, b, "cell") and d != difference(a, b, "another cell")
+    with pytest.raises(ValueError, match="do not pair up"):
+        difference(a, cells([1]), "x")
+
+
+def test_probability_of_improvement_is_the_mann_whitney_statistic():
+    x, y = np.array([0.5, 0.7, 0.2]), np.array([0.5, 0.3])
+    u = stats.mannwhitneyu(x, y).statistic
+    assert prob_improvement(x[:, None], y[:, None]) == pytest.approx(u / 6)
+    # averaged over strata (tasks)
+    assert prob_improvement(np.array([[1.0, 0.0]]), np.array([[0.0, 0.0]])) == pytest.approx((1 + 0.5) / 2)
+    d = seed_difference([1.0, 1.1, 0.9], [2.0, 2.2, 1.8], "jerk")
+    assert d.verdict == LOWER and d.p_improve == 0.0 and d.delta == pytest.approx(-1.0)
+
+
+def test_components_recover_known_variances():
+    # no seed-to-seed spread: the seeds' rates differ by trial noise alone
+    g = cells([10, 2], [10, 2], [10, 2], trials=20)
+    c = components([g], ["A", "B"])
+    assert c.seed == 0.0 and list(c.per_task["share"]) == [0.5, 0.5]
+    sw = [0.25 * 20 / 19, 0.1 * 0.9 * 20 / 19]            # unbiased Bernoulli variances of the two tasks
+    assert c.episode == pytest.approx(0.5 * sw[0] + 0.5 * sw[1])
+    spread = components([cells([18], [2], [18], [2], trials=20)], ["A"])
+    s2 = np.var([0.9, 0.1, 0.9, 0.1], ddof=1)
+    assert spread.seed == pytest.approx(s2 - 0.09 * 20 / 19 / 20)
+    with pytest.raises(Exception, match="at least 2 seeds"):
+        components([cells([3])], ["A"])
+
+
+def test_design_table_and_cheapest():
+    c = components([cells([10, 2], [12, 4], [8, 1], trials=10)], ["A", "B"])
+    t = design(c, 0.15, seeds=[3, 10], trials=[10, 40], cost=Cost(100.0, 2.0, 2, 1))
+    assert list(t["episodes"]) == [20, 80, 20, 80]
+    assert (t.groupby("seeds")["half_width"].diff().dropna() < 0).all()     # more episodes: narrower
+    assert t["power"].is_monotonic_increasing or t.loc[t.seeds == 10, "power"].min() > t.loc[t.seeds == 3, "power"].max()
+    assert list(t["cost_s"]) == [3 * (100 + 2 * 20 * 2), 3 * (100 + 2 * 80 * 2), 10 * (100 + 2 * 20 * 2),
+                                 10 * (100 + 2 * 80 * 2)]
+    best = cheapest(t, 0.5)
+    assert best is not None and best.power >= 0.5 and best.cost_s == t[t.power >= 0.5].cost_s.min()
+    assert cheapest(t, 0.9999999) is None
+
+
+def _simulate(rng, k, trials, rates, sd):
+    q = np.clip(np.asarray(rates)[None, :] + rng.normal(0, sd, (k, len(rates))), 0, 1)
+    return np.stack([np.full(q.shape, trials), rng.binomial(trials, q), np.zeros(q.shape, int)], -1)
+
+
+def test_the_rule_keeps_its_error_rate_and_the_design_predicts_its_power():
+    """Simulated sweeps with known seed-to-seed and trial noise: with no true difference the rule calls
+    "higher" at most at its nominal 2.5 %; with a 15-point difference it does so as often as the design says."""
+    rng, base, sd, k, trials, n = np.random.default_rng(0), [0.4, 0.45, 0.5], 0.12, 8, 10, 150
+    null = [difference(_simulate(rng, k, trials, base, sd), _simulate(rng, k, trials, base, sd), f"n{i}",
+                       n_boot=1000).verdict for i in range(n)]
+    assert null.count(HIGHER) / n <= 0.04
+    hits = [difference(_simulate(rng, k, trials, np.add(base, 0.15), sd), _simulate(rng, k, trials, base, sd),
+                       f"h{i}", n_boot=1000).verdict == HIGHER for i in range(n)]
+    # the components these sweeps have, as the power module estimates them from 40 of them
+    comp = components([_simulate(rng, k, trials, base, sd) for _ in range(40)], ["a", "b", "c"])
+    predicted = design(comp, 0.15, [k], [trials])["power"].iloc[0]
+    assert abs(np.mean(hits) - predicted) < 0.12, (np.mean(hits), predicted)
