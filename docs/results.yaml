@@ -1,8 +1,9 @@
-# The sections of docs/results.md, in order. Regenerate the page with
+# The claims table, the power calculation and the sections of docs/results.md. Regenerate the page with
 #   python -m uvt.report.results
 # (docs/report.md, "The results page"). Text here is prose: every number on the page is read from the
-# runs' files (metrics.json, status.json, eval/results_<step>.csv, analysis/*.json). Paths are relative to
-# the repository root; each report section writes its full report under docs/results/<id>/.
+# runs' files (metrics.json, status.json, eval/results_<step>.csv, analysis/*.json), but for the paper's
+# numbers the claims quote. Paths are relative to the repository root; each report section writes its
+# full report under docs/results/<id>/.
 title: Results
 out: docs/results.md
 files_dir: results
@@ -226,8 +227,8 @@ sections:
       (align_loss null = L2 for a regression head, decode_weight 0.5) with the same LAM, MVAE, backbone
       and seeds; so the release's side runs at the same three seeds (the second command) instead of the
       sweep's own one-seed pair (python train.py -m +sweep=uvt_loss, whose uvt_l2_paper job repeats
-      target_ablation's uvt seed 0 under another name). Table rows of the other target_ablation variants
-      are shown for context.
+      target_ablation's uvt seed 0 under another name). The rows of target_ablation's variants are in that
+      section's table and are not repeated here.
 
   - id: analysis
     kind: analysis

@@ -11,13 +11,13 @@ import subprocess
 import sys
 
 from omegaconf import OmegaConf
-from test_report import BASE, COUNTS, _compose, _job
+from report.fake_runs import BASE, COUNTS, _compose, _job
 
 from uvt.core import config as CC
-from uvt.sweep import status as ST
 from uvt.report import build_report
 from uvt.report.records import from_report, keep, kept_files, restore
 from uvt.report.results import build_results
+from uvt.sweep import status as ST
 
 PREFIX = "data.tasks=[Lift,Stack],eval.every_steps=[4]"
 

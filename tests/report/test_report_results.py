@@ -14,7 +14,7 @@ from types import SimpleNamespace
 
 import pytest
 import yaml
-from test_report import COUNTS, _job, _score, md_rows
+from report.fake_runs import COUNTS, _job, _score, md_rows
 
 from uvt.report import ReportError
 from uvt.report.compare import pairs

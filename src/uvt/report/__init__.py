@@ -7,9 +7,9 @@ like the paper's Tables I and III, the missing/unfinished list), tidy and aggreg
 """
 
 from uvt.report.build import Report, collect
-from uvt.report.output import build_report
 from uvt.report.discover import discover, sweep_grid
 from uvt.report.methods import assign_methods
+from uvt.report.output import build_report
 from uvt.report.runs import ReportError, Run, load_run
 from uvt.report.stats import student_t_interval
 from uvt.report.table import summarize

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 import uvt.report.layout as L
+from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 from uvt.report.discover import discover, missing_grid_points
 from uvt.report.methods import CORE, assign_methods, method_sort_key
 from uvt.report.runs import DEFAULT_IGNORE, Issue, ReportError, Run, load_run

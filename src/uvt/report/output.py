@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from uvt.eval.metrics import NO_PERTURBATION
 import uvt.report.layout as L
+from uvt.eval.metrics import NO_PERTURBATION
 from uvt.report.build import Report, collect
 from uvt.report.document import report_markdown
 from uvt.report.methods import CORE

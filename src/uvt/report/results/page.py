@@ -13,15 +13,23 @@ import subprocess
 import sys
 from pathlib import Path
 
+import uvt.report.power as P
 from uvt.core.fileio import write_text_atomic
 from uvt.core.machine import describe, machine_info
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
-import uvt.report.power as P
 from uvt.report.layout import markdown
 from uvt.report.results.analysis import analysis_section, render_analysis
 from uvt.report.results.claims import claims_table
-from uvt.report.results.sections import (Page, ReportSection, cell_name, kept_dirs, render_report, render_run,
-                                         report_section, text)
+from uvt.report.results.sections import (
+    Page,
+    ReportSection,
+    cell_name,
+    kept_dirs,
+    render_report,
+    render_run,
+    report_section,
+    text,
+)
 from uvt.report.results.spec import load_spec
 from uvt.report.results.times import hms, job_intervals, job_statuses, machine_time, machine_time_line, untimed_done
 from uvt.report.runs import ReportError

@@ -13,14 +13,14 @@ import pandas as pd
 
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 from uvt.report.build import Report, Table
-from uvt.report.output import build_report
 from uvt.report.compare import compare
 from uvt.report.discover import discover
 from uvt.report.layout import markdown
+from uvt.report.output import build_report
 from uvt.report.records import keep
+from uvt.report.results.times import job_times, times_line
 from uvt.report.runs import ReportError
 from uvt.report.stats import HIGHER, LOWER
-from uvt.report.results.times import job_times, times_line
 
 
 def points(x: float) -> str:
