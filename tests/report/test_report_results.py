@@ -47,7 +47,8 @@ def repo(tmp_path_factory):
             d = _job(sweep, f"{PREFIX},seed={seed},target={target}", [f"seed={seed}", f"target={target}"],
                      {s: COUNTS[(target, seed, s)] for s in (4, 8)})
             st = json.loads((d / "status.json").read_text())
-            st.update(seconds=100.0 + seed, total_seconds=200.0 + seed, attempt=2,   # one after the other: none ran side by side
+            # one after the other: none ran side by side
+            st.update(seconds=100.0 + seed, total_seconds=200.0 + seed, attempt=2,
                       started=f"2026-01-0{seed + 1}T0{int(target == 'uvt')}:00:00",
                       finished=f"2026-01-0{seed + 1}T0{int(target == 'uvt')}:30:00",
                       machine={"host": "box", "cpu": "Test CPU", "cores": 2, "gpu": "none"})
@@ -99,7 +100,8 @@ def test_page_layout_and_run_section(repo):
     assert heads == ["## Claims", "## Statistics", "## Default run", "## Ablation", "## Later sweep", "## Analysis"]
     assert "Intro prose." in text and "python train.py +experiment=uvt_pi05" in text
     run = md_rows(text.split("## Default run")[1].split("## Ablation")[0])
-    assert ["demos", "computed", "12"] in run and ["policy", "cache hit", "3"] in run and ["**sum**", "", "**15**"] in run
+    assert ["demos", "computed", "12"] in run and ["policy", "cache hit", "3"] in run
+    assert ["**sum**", "", "**15**"] in run
     assert "| Lift | 55.0 % |" in text and "[results_8.md](results/default_run/results_8.md)" in text
     top = text.split("## Default run")[0]
     assert re.search(r"Compute: the \d+ timed jobs on this page ran \*\*[^*]+\*\* of machine time", top)

@@ -94,7 +94,8 @@ def test_design_table_and_cheapest():
     t = design(c, 0.15, seeds=[3, 10], trials=[10, 40], cost=Cost(100.0, 2.0, 2, 1))
     assert list(t["episodes"]) == [20, 80, 20, 80]
     assert (t.groupby("seeds")["half_width"].diff().dropna() < 0).all()     # more episodes: narrower
-    assert t["power"].is_monotonic_increasing or t.loc[t.seeds == 10, "power"].min() > t.loc[t.seeds == 3, "power"].max()
+    assert (t.groupby("seeds")["power"].diff().dropna() > 0).all()          # more episodes: more power
+    assert t.loc[t.seeds == 10, "power"].min() > t.loc[t.seeds == 3, "power"].max()
     assert list(t["cost_s"]) == [3 * (100 + 2 * 20 * 2), 3 * (100 + 2 * 80 * 2), 10 * (100 + 2 * 20 * 2),
                                  10 * (100 + 2 * 80 * 2)]
     best = cheapest(t, 0.5)

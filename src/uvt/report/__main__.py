@@ -1,6 +1,4 @@
-"""CLI: ``python -m uvt.report <multirun or run dirs...> [--out DIR]`` (see docs/report.md)."""
-
-from __future__ import annotations
+"""CLI: ``python -m uvt.report <multirun or run dirs...> [--out DIR]`` (docs/report.md)."""
 
 import argparse
 import shlex
@@ -10,7 +8,8 @@ from uvt.report.output import build_report
 from uvt.report.runs import DEFAULT_IGNORE, ReportError
 
 
-def parse_args(argv: list[str]) -> argparse.Namespace:
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     p = argparse.ArgumentParser(
         prog="python -m uvt.report",
         description="Tables (Markdown + CSV, laid out like the paper's Tables I and III) and success-vs-step "
@@ -25,33 +24,24 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                    help="use only runs that finished (metrics.json, status not running/failed); by default the "
                         "evaluations an unfinished run already wrote are used (and the run is listed)")
     p.add_argument("--strict", action="store_true", help="exit with status 1 when anything is missing or unfinished")
-    return p.parse_args(argv)
-
-
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    args = parse_args(argv)
+    args = p.parse_args(argv)
     from rich.console import Console
 
-    err = Console(stderr=True)
-    command = "python -m uvt.report " + shlex.join(argv)
+    err = Console(stderr=True, highlight=False, soft_wrap=True)
     try:
         rep = build_report(args.dirs, args.out, ignore=tuple(args.ignore), finished_only=args.finished_only,
-                           command=command, progress=err.is_terminal)
+                           command="python -m uvt.report " + shlex.join(argv), progress=err.is_terminal)
     except ReportError as e:
-        err.print(f"[bold red]error:[/] {e}", highlight=False, soft_wrap=True)
+        err.print(f"[bold red]error:[/] {e}")
         return 2
-    done = sum(r.state == "done" for r in rep.runs)
-    err.print(f"{len(rep.runs)} run(s) ({done} done), {len(rep.methods)} method(s), "
-              f"{len(rep.issues)} missing/unfinished entr{'y' if len(rep.issues) == 1 else 'ies'}", highlight=False)
+    n = len(rep.issues)
+    err.print(f"{len(rep.runs)} run(s) ({sum(r.state == 'done' for r in rep.runs)} done), {len(rep.methods)} "
+              f"method(s), {n} missing/unfinished entr{'y' if n == 1 else 'ies'}")
     for i in rep.issues[:20]:
-        err.print(f"  [yellow]missing[/] {i.where}: {i.why}", highlight=False, soft_wrap=True)
-    if len(rep.issues) > 20:
-        err.print(f"  ... and {len(rep.issues) - 20} more (report.md, missing.csv)", highlight=False)
-    err.print(f"wrote {rep.files['report']}", highlight=False)
-    for k, p in rep.files.items():
-        if k != "report":
-            err.print(f"      {p}", highlight=False)
+        err.print(f"  [yellow]missing[/] {i.where}: {i.why}")
+    if n > 20:
+        err.print(f"  ... and {n - 20} more (report.md, missing.csv)")
+    err.print(f"wrote {rep.files['report']}\n" + "\n".join(f"      {p}" for k, p in rep.files.items() if k != "report"))
     return 1 if args.strict and rep.issues else 0
 
 

@@ -29,7 +29,8 @@ def report_markdown(rep: Report) -> str:
         states[r.state] = states.get(r.state, 0) + 1
     n = len(rep.runs)
     out = ["# uvt report", "", f"Made by `{rep.command}` on {now}." if rep.command else f"Made on {now}.",
-           f"Read {n} run director{'y' if n == 1 else 'ies'} ({', '.join(f'{k} {s}' for s, k in sorted(states.items()))}) "
+           f"Read {n} run director{'y' if n == 1 else 'ies'} "
+           f"({', '.join(f'{k} {s}' for s, k in sorted(states.items()))}) "
            f"under `{relpath(base, Path.cwd())}` (paths below are relative to it); {len(rep.used)} with a policy "
            f"evaluation config, {len(rep.methods)} method(s)."]
     for g, k in rep.grid_sizes.items():

@@ -81,7 +81,7 @@ def varying_keys(runs: list[Run], ignore: tuple[str, ...] = DEFAULT_IGNORE) -> l
     for key in sorted(candidates, key=priority):
         if any(len({value(i, key) for i in g} - {None}) > 1 for g in groups):
             kept.append(key)
-            groups = [sub for g in groups for sub in _partition(g, lambda i: value(i, key))]
+            groups = [sub for g in groups for sub in _partition(g, lambda i, k=key: value(i, k))]
     return kept
 
 

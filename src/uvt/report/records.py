@@ -178,7 +178,8 @@ def restore(src: Path, dst: Path) -> list[Kept]:
 # -- records from a generated report ---------------------------------------------------------------
 COMPOSE_ONLY = ("dry_run=", "paths.")   # overrides of the dry run that composed a record's config again
 # success_by_run.csv's columns that make a results_<step>.csv (TABLE_COLUMNS up to ci_high)
-RESULTS_FROM_REPORT = {c: ("n_trials" if c == "trials" else c) for c in TABLE_COLUMNS[:TABLE_COLUMNS.index("ci_high") + 1]}
+RESULTS_FROM_REPORT = {c: ("n_trials" if c == "trials" else c)
+                       for c in TABLE_COLUMNS[:TABLE_COLUMNS.index("ci_high") + 1]}
 
 
 def from_report(report_dir: Path, configs: Path, dst: Path, note: str = "", root: Path | None = None) -> list[Kept]:
@@ -278,7 +279,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         base, other = (outputs, records) if a.cmd == "keep" else (records, outputs)
         sweeps = base / "sweeps"
-        dirs = [Path(d) for d in a.dirs] or (sorted(p for p in sweeps.iterdir() if p.is_dir()) if sweeps.is_dir() else [])
+        dirs = [Path(d) for d in a.dirs] or sorted(p for p in (sweeps.iterdir() if sweeps.is_dir() else [])
+                                                   if p.is_dir())
         if not dirs:
             raise ReportError(f"{sweeps}: no sweep dirs (name the dirs to {a.cmd})")
         results = []

@@ -45,12 +45,14 @@ def run_rows(runs: list[Run], extras: list[str]) -> tuple[pd.DataFrame, list[Iss
             seen[key] = str(run.path)
             pooled: dict[tuple[str, str], np.ndarray] = {}
             for r in table:
-                rows.append(_row(run, step, r["perturbation"], r["suite"], r["task"], r["trials"], r["full"], r["half"]))
+                rows.append(_row(run, step, *(r[k] for k in ("perturbation", "suite", "task", "trials", "full",
+                                                              "half"))))
                 if r["perturbation"] != NO_PERTURBATION:
                     pooled[(r["suite"], r["task"])] = pooled.get((r["suite"], r["task"]), 0) + \
                         np.array([r["trials"], r["full"], r["half"]])
             rows += [_row(run, step, PERTURBED_ALL, s, t, *map(int, c)) for (s, t), c in pooled.items()]
-    cols = ["method", *CORE, *extras, "seed", "step", "perturbation", "suite", "task", "n_trials", "full", "half", "success", "ci_low", "ci_high", "run"]
+    cols = ["method", *CORE, *extras, "seed", "step", "perturbation", "suite", "task", "n_trials", "full", "half",
+            "success", "ci_low", "ci_high", "run"]
     return pd.DataFrame(rows, columns=cols), issues
 
 
@@ -85,7 +87,8 @@ def summarize(rows: pd.DataFrame, extras: list[str], methods: list[str]) -> pd.D
 def strata(rows: pd.DataFrame, perturbation: str, suite: str, task: str) -> pd.DataFrame:
     """The per-task (per task x perturbation) rows a cell pools: what its bootstrap resamples."""
     r = rows[(rows["suite"] == suite) & (rows["task"] != SUITE_ROW) & (rows["perturbation"] != PERTURBED_ALL)]
-    r = r[r["perturbation"] != NO_PERTURBATION] if perturbation == PERTURBED_ALL else r[r["perturbation"] == perturbation]
+    pert = r["perturbation"]
+    r = r[pert != NO_PERTURBATION] if perturbation == PERTURBED_ALL else r[pert == perturbation]
     return r if task == SUITE_ROW else r[r["task"] == task]
 
 

@@ -123,7 +123,8 @@ def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
                 ratio = demo and demo.get("msj") and demo.get("hf_fraction")
                 rows.append([name, *row, f"{m['msj'] / demo['msj']:.2f}×" if ratio else "—",
                              f"{m['hf_fraction'] / demo['hf_fraction']:.2f}×" if ratio else "—"])
-        rows += [[", ".join(names) if len(names) < len(s.smoothness) else f"all {len(names)} runs", *row, "1.00×", "1.00×"]
+        rows += [[", ".join(names) if len(names) < len(s.smoothness) else f"all {len(names)} runs", *row,
+                  "1.00×", "1.00×"]
                  for row, names in demos.items()]
         out += ["Smoothness of the actions the policy executes open-loop on held-out demos, and of the demos "
                 "themselves (lower = smoother; ÷ demos: relative to the demonstrations'):", "",

@@ -71,7 +71,8 @@ def power_section(pw: dict, s: ReportSection, title: str, page: Page) -> list[st
             "model and the estimators are in uvt/report/power.py:", "",
             markdown(["task", "share of episodes", "seed-to-seed variance sb_t (sd, points)",
                       "episode variance sw_t (sd, points)"],
-                     [[r.task, f"{r.share:.2f}", f"{r.between:.4f} ({sd(r.between)})", f"{r.within:.4f} ({sd(r.within)})"]
+                     [[r.task, f"{r.share:.2f}", f"{r.between:.4f} ({sd(r.between)})",
+                       f"{r.within:.4f} ({sd(r.within)})"]
                       for r in comp.per_task.itertuples()], [False, True, True, True]),
             f"Pooled over the tasks: **σ²_seed = {comp.seed:.4f}** (sd {sd(comp.seed)} points of a seed's success from "
             f"training alone) and **σ²_episode = {comp.episode:.4f}** (sd {sd(comp.episode)} points of one episode). "
@@ -99,8 +100,8 @@ def power_section(pw: dict, s: ReportSection, title: str, page: Page) -> list[st
         line += (f", about {hms(best.cost_s)} of machine time per method (measured on {cost.jobs} timed jobs: "
                  f"{cost.train_s:.0f} s of training per seed, {cost.episode_s:.1f} s per episode, {cost.budgets} "
                  "evaluated budgets per run)." if cost else " (no timed job to cost it: fewest seeds, then episodes).")
-    return out + [line, "", "`uvt.report.power.design(uvt.report.power.measure([dirs]), difference=0.15)` sizes a sweep "
-                  "from other runs.", ""]
+    return out + [line, "", "`uvt.report.power.design(uvt.report.power.measure([dirs]), difference=0.15)` sizes a "
+                  "sweep from other runs.", ""]
 
 
 def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str | os.PathLike | None = None,

@@ -207,10 +207,12 @@ def render_run(sec: dict, page: Page) -> list[str]:
             for name, st in stages.items()]
     total = sum(float(st.get("seconds") or 0.0) for st in stages.values())
     out += [f"Stages, from [{mpath.name}]({page.rel(mpath)}):", "",
-            markdown(["stage", "status", "seconds"], [*body, ["**sum**", "", f"**{total:.0f}**"]], [False, False, True])]
+            markdown(["stage", "status", "seconds"], [*body, ["**sum**", "", f"**{total:.0f}**"]],
+                     [False, False, True])]
     tables = sorted((p for p in d.glob("results_*.md") if p.stem.split("_")[1].isdigit()),
                     key=lambda p: int(p.stem.split("_")[1]))
     if tables:
-        out += [f"Evaluation at {tables[-1].stem.split('_')[1]} steps, from [{tables[-1].name}]({page.rel(tables[-1])}):",
-                "", tables[-1].read_text().strip(), ""]
+        last = tables[-1]
+        out += [f"Evaluation at {last.stem.split('_')[1]} steps, from [{last.name}]({page.rel(last)}):", "",
+                last.read_text().strip(), ""]
     return out
