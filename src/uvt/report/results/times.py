@@ -96,8 +96,8 @@ def job_times(runs, others: Sequence[tuple[str, str, str, str]] = ()) -> dict:
 
 
 def times_line(t: dict) -> str:
-    restored = (f" {t['restored']} job(s) are records restored from an earlier generated report (their run dirs "
-                "were lost; their wall time and machine were not in it): not counted.") if t["restored"] else ""
+    restored = (f" {t['restored']} job(s) restored from an earlier generated report (run dirs lost, no wall time "
+                "or machine): not counted.") if t["restored"] else ""
     if not t["jobs"]:
         return ("No timed job." if t["restored"] else "No job has finished yet.") + restored
     ended = f"{t['jobs'] - t['failed']} done" + (f", {t['failed']} failed or stopped" if t["failed"] else "")
@@ -108,8 +108,8 @@ def times_line(t: dict) -> str:
         line += (f"; {t['partly_timed']} of them resumed a killed attempt whose time was not recorded "
                  "(counted: the last attempt)")
     if t["side_by_side"]:
-        line += (f"; {t['side_by_side']} job(s) ran while another job ran on the same machine, so this sum "
-                 "is more than the elapsed time and their seconds are not those of a job run alone")
+        line += (f"; {t['side_by_side']} job(s) ran while another job ran on the same machine (the sum is more "
+                 "than the elapsed time)")
     line += "." + (" Ran on: " + "; ".join(f"{k} — {v} job(s)" for k, v in t["machines"].items()) + "."
                    if t["machines"] else "")
     return line + restored
