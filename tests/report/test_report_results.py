@@ -225,18 +225,39 @@ def test_regenerating_reads_only_the_files(repo):
     assert strip(again) == strip(text)
 
 
+SECTION = {"id": "x", "kind": "report", "title": "X", "dirs": ["a"]}
+UVT_VS_ACTION = {"claim": "c", "paper": "p", "section": "x", "method": {"target": "uvt"},
+                 "baseline": {"target": "action"}}
+
+
 @pytest.mark.parametrize("bad, match", [
     ({"sections": []}, "non-empty list 'sections'"),
     ({"sections": [{"id": "x", "kind": "plot", "title": "X"}]}, "valid kinds: report, run, analysis"),
     ({"sections": [{"id": "x", "kind": "report", "title": "X"}]}, "needs 'dirs'"),
     ({"sections": [{"id": "x", "kind": "report", "title": "X", "dirs": ["a"], "tables": ["II"]}]}, "valid: I, III"),
     ({"sections": [{"kind": "run", "title": "X", "dir": "a"}]}, "missing key 'id'"),
+    ({"sections": [SECTION], "claims": [{"claim": "c", "paper": "p", "section": "y"}]},
+     r"claims\[0\]: section 'y' is not a report or analysis section"),
+    ({"sections": [SECTION], "claims": [{"claim": "c", "paper": "p", "section": "x"}]},
+     r"claims\[0\]: missing key 'method'"),
+    ({"sections": [SECTION], "claims": [{**UVT_VS_ACTION, "budget": "soon"}]}, "budget 'soon'"),
+    ({"sections": [SECTION], "power": {"section": "x", "difference": 15}}, r"fractions in \(0, 1\)"),
 ])
 def test_bad_spec_is_a_clear_error(tmp_path, bad, match):
     p = tmp_path / "results.yaml"
     p.write_text(yaml.safe_dump(bad))
     with pytest.raises(ReportError, match=match):
         load_spec(p)
+
+
+def test_a_claim_must_name_one_method(repo):
+    root, _, _ = repo
+    spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())
+    spec["claims"] = [{"claim": "c", "paper": "p", "section": "abl", "method": {"head": "flow_matching"},
+                       "baseline": {"target": "action"}}]
+    (root / "docs" / "ambiguous.yaml").write_text(yaml.safe_dump(spec))
+    with pytest.raises(ReportError, match=r"ambiguous.yaml: claims\[0\]: method \{'head': 'flow_matching'\} matches 2"):
+        build_results("docs/ambiguous.yaml", out=root / "other.md", root=root)
 
 
 def test_cli_names_a_missing_spec(tmp_path):

@@ -1,24 +1,16 @@
 """Power before compute: how many seeds and evaluation episodes a comparison needs, from the spread that
-kept runs already measured.
+kept runs already measured (the model and its estimators: docs/report.md, "Power before compute").
 
-One seed's success in a cell, pooled over its tasks t (shares w_t of its m episodes, tasks independent as
-the verdict's bootstrap treats them), has Var = sigma2_seed + sigma2_episode / m, with sigma2_seed =
-sum_t w_t^2 sb_t (training seed to seed) and sigma2_episode = sum_t w_t sw_t (one episode's score within a
-task). Per task, pooled over the conditions measured (each condition's own mean removed): sw_t = the
-within-seed variance of the episode scores (unbiased) and sb_t = max(0, S_t^2 - mean(sw_t / n)), S_t^2 the
-variance of the seeds' task rates (method of moments).
-
-With k seeds of m episodes (n a task) a side, the difference of the means varies with Vt = 2 (sigma2_seed
-+ sigma2_episode / m) / k. The verdict's bootstrap (uvt.report.stats) is wider: it redraws episodes of
-seeds whose rates already hold their episode noise, and its seed level is the plug-in one, so its variance
-is Vb = 2 ((k - 1) / k (sigma2_seed + sigma2_episode / m) + (n - 1) / n sigma2_episode / m) / k. The expected
-half-width of the verdict's interval is h = z sqrt(Vb), and the power to call a true difference d "higher"
-is Phi((d - h) / sqrt(Vt)) (normal approximation; tests/report/test_stats.py checks it against the rule).
+Per task t, pooled over the conditions (each one's own mean removed): sw_t, one episode's score variance
+within a seed, and sb_t = max(0, S_t^2 - mean(sw_t / n)), the seeds' task-rate variance less its trial
+noise; sigma2_seed = sum w_t^2 sb_t and sigma2_episode = sum w_t sw_t (w_t: task shares). With k seeds of
+m episodes (n a task) a side the difference varies with Vt = 2 (sigma2_seed + sigma2_episode / m) / k;
+the verdict's bootstrap, which redraws episodes of seeds whose rates already hold their trial noise, with
+Vb = 2 ((k - 1) / k (sigma2_seed + sigma2_episode / m) + (n - 1) / n sigma2_episode / m) / k. Half-width
+h = z sqrt(Vb); power to call a true difference d higher: Phi((d - h) / sqrt(Vt)).
 
     from uvt.report.power import measure, design, cheapest
-    comp = measure(["docs/results/runs/sweeps/target_ablation"], budget="early")
-    table = design(comp, difference=0.15)          # seeds x trials per task -> half-width, power, cost
-    cheapest(table, power=0.8)
+    cheapest(design(measure(["docs/results/runs/sweeps/target_ablation"], budget="early"), difference=0.15))
 """
 
 from __future__ import annotations

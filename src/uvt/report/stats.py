@@ -1,18 +1,11 @@
 """Intervals for one method (Student-t over seeds; one seed: the run's Wilson interval) and for the
-difference of two, with the verdict it gives.
+difference of two, with the verdict it gives (the rule, and why: docs/report.md, "The verdict").
 
-The difference of two methods in a cell is judged with seeds as the unit (trials pooled within a seed):
-its 95 % interval comes from a two-level bootstrap in the manner of rliable (Agarwal et al., "Deep RL at
-the edge of the statistical precipice", NeurIPS 2021; github.com/google-research/rliable): in every
-stratum (a task of the cell; with ``(all perturbed)``, a task x perturbation) the seeds are drawn with
-replacement, independently across strata (rliable's stratified bootstrap), and then each drawn seed's
-episodes of that stratum are drawn with replacement (the level rliable does not have: 10 trials a task
-are noisy). The two methods are resampled independently. ``higher`` / ``lower``: the interval lies
-above / below 0; otherwise ``not resolved``. With one seed on a side the seed-to-seed variance is
-unknown and the bootstrap sees trial noise only, so the verdict is ``not resolved (1 seed)`` whatever
-the interval. The probability of improvement is rliable's: per stratum P(X > Y) + 0.5 P(X = Y) over all
-pairs of a seed of each method, averaged over the strata. Random draws are seeded by the cell's name,
-so the page is the same on every run.
+The difference's 95 % interval is a two-level bootstrap after rliable (Agarwal et al., NeurIPS 2021;
+github.com/google-research/rliable), seeds as the unit: per stratum (a task, or task x perturbation) the
+seeds are drawn with replacement, independently across strata, then each drawn seed's episodes. higher /
+lower: the interval is above / below 0, else not resolved; one seed a side: not resolved (1 seed). The
+probability of improvement is rliable's. Draws are seeded by the cell's name: the page is reproducible.
 """
 
 from __future__ import annotations
