@@ -16,7 +16,6 @@ from uvt.report.runs import Issue, ReportError, Run, is_run_dir
 
 @dataclass
 class GridPoint:
-    lines: list[str]            # the job's overrides, as the basic sweeper hands them to the job
     identity: dict[str, str]    # key -> canonical value, for the keys that name the job directory
     dirname: str                # hydra.job.override_dirname of the job
 
@@ -68,7 +67,7 @@ def sweep_grid(root: Path) -> tuple[list[GridPoint], str | None]:
     for job in (j for batch in batches for j in batch):
         parsed = parser.parse_overrides(list(job))
         kept = sorted(o.input_line for o in parsed if o.key_or_group not in exclude)
-        points.append(GridPoint(list(job), _identity(parsed, exclude), item_sep.join(kept).replace("=", kv_sep)))
+        points.append(GridPoint(_identity(parsed, exclude), item_sep.join(kept).replace("=", kv_sep)))
     return points, None
 
 
