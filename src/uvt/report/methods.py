@@ -1,9 +1,5 @@
 """A run's method: target, LAM (for targets that use one), head, plus the config keys that tell the given
-runs apart (a swept ``target.decode_weight``, a ``backbone`` choice, a ``variant``).
-
-Seeds, paths, threads and the evaluation settings never split methods (``DEFAULT_IGNORE``, plus
-``--ignore``). A key splits only runs that have it and whose target uses it (an action baseline next to
-a gamma sweep has no gamma), and a key that adds nothing to the ones already chosen is not shown.
+runs apart (a swept ``target.decode_weight``, a ``backbone`` choice, a ``variant``); docs/report.md, "Methods".
 """
 
 from __future__ import annotations

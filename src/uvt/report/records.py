@@ -1,19 +1,10 @@
-"""Kept records of runs: the few small files a report reads, copied out of ``outputs/`` into the repository.
-
-``outputs/`` holds checkpoints and images and is not committed, so a machine that goes away takes every
-sweep job with it. A *record* is a run directory reduced to what ``uvt.report`` reads (``KEPT``: Hydra's
-config and overrides, ``metrics.json``, ``status.json``, ``eval/results_<step>*``, ``analysis/*.json``)
-plus a sweep root's ``multirun.yaml``, kilobytes per job, at the same path below the records dir as below
-``outputs/``. Absolute paths in the kept JSON files and ``multirun.yaml`` (run_dir, checkpoints, cache
-entries, Hydra's cwd) are stored relative to the repository they were made in, so a record reads the same
-on every machine; old records with absolute paths read as before.
+"""Kept records of runs: the small files a report reads (``KEPT``), copied from ``outputs/`` (not committed)
+to the same path below the records dir, with absolute paths made relative to the repository they were made in,
+so the page survives a new machine (docs/report.md, "Records").
 
     python -m uvt.report.records keep [DIRS...]      # outputs/ -> records (default: every outputs/sweeps/*)
     python -m uvt.report.records restore [DIRS...]   # records -> outputs/, on a fresh machine
     python -m uvt.report.records from-report REPORT_DIR --configs DIR --to DIR   # records from a report
-
-``keep`` never replaces a finished record with an unfinished run; ``restore`` writes finished records into
-job dirs without a ``status.json``, so a relaunched sweep skips them (their status carries the config hash).
 """
 
 from __future__ import annotations
