@@ -14,7 +14,6 @@ import json
 import logging
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +21,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from uvt.data.demos import SPLITS, Demo, DemoSet
 from uvt.data.hdf5 import PART_SUFFIX, DemoFile, DemoFileError, split_demos
 from uvt.data.keymap import KeyMap, make_key_map
 from uvt.data.normalize import quantile_stats
@@ -29,44 +29,6 @@ from uvt.data.normalize import quantile_stats
 log = logging.getLogger(__name__)
 
 STATS_VERSION = 1
-SPLITS = ("train", "valid")
-
-
-@dataclass
-class Demo:
-    """One demonstration in memory."""
-    key: str                         # "<Task>/demo_<i>"
-    task_id: int
-    actions: np.ndarray              # (T, d) float32
-    proprio: np.ndarray              # (T, P) float32
-    images: np.ndarray | None        # (T, V, 3, H, W) uint8, None when images are not loaded
-
-    @property
-    def length(self) -> int:
-        return int(self.actions.shape[0])
-
-    @property
-    def action_dim(self) -> int:
-        return int(self.actions.shape[1])
-
-
-@dataclass
-class DemoSet:
-    """All demos of a set of task files, split into train/valid."""
-    files: list[Path]
-    tasks: list[str]                 # task_id -> task name
-    instructions: list[str]          # task_id -> instruction
-    splits: dict[str, list[Demo]] = field(default_factory=dict)
-    action_dim: int = 0              # the largest of the files' action dims (smaller ones are padded)
-    task_action_dims: list[int] = field(default_factory=list)   # task_id -> its own action dim
-    proprio_dim: int = 0
-
-    def demos(self, split: str | None = None) -> list[Demo]:
-        if split is None:
-            return [d for s in SPLITS for d in self.splits[s]]
-        if split not in self.splits:
-            raise ValueError(f"unknown split {split!r}; valid: {list(SPLITS)}")
-        return self.splits[split]
 
 
 def find_demo_files(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[Path]:

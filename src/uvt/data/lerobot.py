@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from uvt.data.dataset import SPLITS, Demo, DemoSet
+from uvt.data.demos import SPLITS, Demo, DemoSet
 from uvt.data.hdf5 import PART_SUFFIX, TMP_SUFFIX, demo_name, split_demos
 
 log = logging.getLogger(__name__)
