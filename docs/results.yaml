@@ -53,13 +53,9 @@ claims:
     method: {target: uvt, head: flow_matching}
     baseline: {target: action, head: flow_matching}
     budget: late
-  - claim: UVT beats the action baseline under perturbations at the early budget
-    paper: "81.5 vs 34.0 (+47.5) on LIBERO-Plus Spatial at 10k steps (Table I)"
-    section: step_budget
-    method: {target: uvt}
-    baseline: {target: action}
-    perturbation: (all perturbed)
-    budget: early
+  # The perturbed claim (paper: 81.5 vs 34.0 on LIBERO-Plus Spatial at 10k) is left out until the
+  # step_budget sweep is run again: its perturbed episodes were rendered with the wrong GL context (see
+  # that section's text), so they cannot answer it.
   - claim: UVT beats the action baseline on two-arm tasks
     paper: "54 vs 38 (+16) % on the real Lift Pot task, 50 trials each, same fine-tuning budget (Sec. IV-D)"
     section: bimanual
@@ -184,6 +180,14 @@ sections:
       six perturbations of camera, lighting, colours, robot initial state, language and sensor noise;
       docs/perturbations.md) at both budgets, fewer trials per condition (the sweep's yaml says how many).
       The paper's claim is that u_t makes the policy more robust to such shifts.
+      **The perturbed columns of this section are not valid measurements.** An env worker keeps one env
+      per task, and robosuite never makes an env's GL context current before rendering, so once a worker
+      had built the env of a later task every earlier task it came back to was drawn with the later one's
+      meshes. eval=perturbed runs every task once per condition, so each condition after the first
+      (none) revisited Lift and Stack with Door's context. Found and fixed on 2026-12-18
+      (uvt.sim.env.SimEnv.render_images makes the env's context current; tests/sim/test_env.py); the
+      none column, rendered before any revisit, stands. The sweep must run again before it says
+      anything about robustness.
 
   - id: bimanual
     kind: report
