@@ -138,10 +138,14 @@ class SimEnv:
         ``init_state`` (a flattened MuJoCo state, e.g. one of LIBERO's fixed initial states) replaces
         the sampled scene."""
         if seed is not None:
-            # The placement samplers hold a reference to env.rng: reseed it in place.
-            self.raw.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
             self._pert_rng = np.random.default_rng([int(seed), 0x5EED])
-        raw_obs = self.raw.reset()
+        if self.task.scene_reset is not None and init_state is None:
+            raw_obs = self.task.scene_reset(self.raw, seed)
+        else:
+            if seed is not None:
+                # The placement samplers hold a reference to env.rng: reseed it in place.
+                self.raw.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
+            raw_obs = self.raw.reset()
         if self.fast_render and self.render:
             apply_fast_render(self.raw)  # no-op after the first call; covers a context rebuilt by robosuite
         if init_state is not None:
@@ -164,6 +168,8 @@ class SimEnv:
         if state.shape != (size,):
             raise ValueError(f"task {self.task.name!r}: init state has {state.shape[0]} values, the scene's "
                              f"state has {size}")
+        if self.task.apply_init_state is not None:
+            return self.task.apply_init_state(self.raw, state)
         self.raw.sim.set_state_from_flattened(state)
         self.raw.sim.forward()
         return self.raw._get_observations(force_update=True)

@@ -46,6 +46,11 @@ class TaskSpec:
     wait_steps: int = 0                                # no-op steps before the policy acts; not counted or judged
     noop: tuple[float, ...] | None = None              # the wait action (None: zeros)
     init_states: Callable[[], Any] | None = None       # () -> (N, S) fixed initial states; trial i uses state i
+    # (raw env, state) -> raw obs: how a fixed initial state is applied (None: set the state and forward)
+    apply_init_state: Callable[[Any, Any], dict] | None = None
+    # (raw env, seed) -> raw obs: how a seed draws a scene (None: reseed env.rng, reset). LIBERO redraws
+    # scenes whose objects were placed overlapping and do not settle in place.
+    scene_reset: Callable[[Any, int | None], dict] | None = None
     # How the env is built: None is robosuite.make(env_name, ...); else
     # builder(spec, image_size=, cameras=, render=, seed=, controller=) -> a robosuite env without camera obs.
     builder: Callable[..., Any] | None = None
