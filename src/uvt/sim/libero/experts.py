@@ -1,0 +1,329 @@
+"""Scripted experts for LIBERO tasks, from privileged sim state (OSC_POSE deltas + gripper).
+
+An expert is a script: a list of steps (bound methods that return one action and call ``advance()``
+when done), run by ``act()``; ``plan()`` draws the episode's parameters and builds the script. What
+to move where comes from the task's BDDL goal (``raw.parsed_problem["goal_state"]``), so one class
+serves every task of the same kind (all of libero_spatial, all of libero_object).
+
+Grasps are top-down. A bowl is held by its rim (one finger inside, one outside the wall, the closing
+axis radial), the side toward the robot unless a neighbour is in the way; any other object is
+held across its narrower horizontal side, a little below its top. Carrying climbs over whatever lies
+between the pick and the place point; placing lowers the object until it touches the support (a
+ray cast straight down from under it finds the surface) or, into a container, drops it from just
+above the rim.
+
+``EXPERTS`` maps task names to ``"module:Class"`` strings (what ``TaskSpec.expert`` holds).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from uvt.sim.experts.base import CLOSE, OPEN, Expert, nearest_symmetric, wrap_angle, yaw_of
+from uvt.sim.libero import geometry as G
+
+Z = np.array([0.0, 0.0, 1.0])
+FINGER_BELOW_SITE = 0.013   # fingertips reach this far below the grip site
+FINGER_REACH = 0.07         # an open finger's outer edge, from the grip site along the closing axis
+
+
+class LiberoExpert(Expert):
+    """Script runner and scene queries shared by the LIBERO experts."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.script: list = []
+        self._fresh = True
+
+    def advance(self, to: int | None = None) -> None:
+        super().advance(to)
+        self._fresh = True
+
+    def entering(self) -> bool:
+        """True on the first call of a step (each time the script enters it)."""
+        fresh, self._fresh = self._fresh, False
+        return fresh
+
+    def act(self) -> np.ndarray:
+        if self.phase >= len(self.script):
+            return self.compose([self.arm_action(0, self.eef_pos(), self.target_rot)], [OPEN])
+        return self.script[self.phase]()
+
+    # -- scene ---------------------------------------------------------------------------------
+    @property
+    def raw(self):
+        return self.env.raw
+
+    def goal(self) -> list[list[str]]:
+        return self.raw.parsed_problem["goal_state"]
+
+    def body(self, name: str) -> int:
+        return G.root_body(self.raw, name)
+
+    def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        return G.body_pose(self.sim, self.body(name))
+
+    def aabb(self, name: str, local: bool = False):
+        """World box of an object's collision geoms, or (local=True) the box in its own frame."""
+        b = self.body(name)
+        frame = G.body_pose(self.sim, b) if local else None
+        return G.geoms_aabb(self.sim, G.collision_geoms(self.sim.model, b), frame)
+
+    def others(self, *exclude: str) -> list[str]:
+        names = [*self.raw.objects_dict, *self.raw.fixtures_dict]
+        return [n for n in names if n not in exclude and n not in ("main_table", "floor", "table")]
+
+    def clear_height(self, a_xy, b_xy, radius: float, exclude: tuple[str, ...], stop_short: float = 0.0) -> float:
+        """Top of the highest object within ``radius`` of the segment a->b (xy), or -inf; ``stop_short``
+        ends the segment that far before b (b's own neighbours are passed vertically)."""
+        a, b = np.asarray(a_xy, dtype=np.float64)[:2], np.asarray(b_xy, dtype=np.float64)[:2]
+        length = np.linalg.norm(b - a)
+        if length <= stop_short:
+            return -np.inf
+        pts = np.linspace(a, b - (b - a) * stop_short / max(length, 1e-9), 12)
+        top = -np.inf
+        for n in self.others(*exclude):
+            lo, hi = self.aabb(n)
+            gap = np.maximum(np.maximum(lo[:2] - pts, pts - hi[:2]), 0.0)   # distance of each point to the box
+            if np.min(np.linalg.norm(gap, axis=1)) < radius:
+                top = max(top, hi[2])
+        return top
+
+    # -- motion --------------------------------------------------------------------------------
+    def move(self, target, rot, speed: float, safe_z: float | None = None, gain: float | None = None) -> np.ndarray:
+        """Arm delta toward ``target``; with ``safe_z``, climb to it before moving sideways and stay at or
+        above it until over the target."""
+        p = self.eef_pos()
+        goal = np.array(target, dtype=np.float64)
+        if safe_z is not None and np.linalg.norm((goal - p)[:2]) > 0.015:
+            goal[2] = max(goal[2], safe_z)
+            if p[2] < safe_z - 0.015:
+                goal[:2] = p[:2] + np.clip(goal[:2] - p[:2], -0.005, 0.005)   # (almost) straight up first
+        return self.arm_action(0, goal, rot, gain=self.gain if gain is None else gain, max_step=speed)
+
+    def settled(self, target, tol: float) -> bool:
+        return self.reached(target, tol) and self.rot_error() < 0.08 and self.eef_speed() < 0.004
+
+
+class PickPlaceExpert(LiberoExpert):
+    """Pick the goal's first object and put it on / in the goal's target (see the module docstring).
+
+    Class attributes override what the goal implies: ``obj``, ``target``, ``relation`` ("on" or "in").
+    """
+
+    obj: str | None = None
+    target: str | None = None
+    relation: str | None = None
+    min_hold_opening = 0.002    # fingers closer than this hold nothing
+    carry_clearance = (0.04, 0.07)
+
+    def plan(self) -> None:
+        if self.obj is None:
+            rel, obj, target = self.goal()[0]
+            self.obj, self.target, self.relation = obj, target, rel
+        r = self.rng
+        self.gain = r.uniform(1.2, 1.8)
+        self.speed = r.uniform(0.8, 1.0)            # max command while travelling (1.0: ~1.5 cm/step)
+        self.hover = r.uniform(0.05, 0.09)          # above the grasp point before descending
+        self.close_steps = int(r.integers(2, 5))       # extra steps once the fingers stopped
+        self.release_steps = int(r.integers(5, 9))
+        self.clearance = r.uniform(*self.carry_clearance)
+        self.place_dxy = r.uniform(-0.006, 0.006, size=2)
+        self.choose_grasp()
+        self.target_rot = self.top_down(self.yaw)
+        self.script = [self.approach, self.descend, self.close, self.lift, self.carry, self.lower, self.release,
+                       self.retreat]
+        self.pick_start = 0
+
+    # -- grasp choice --------------------------------------------------------------------------
+    def is_bowl(self) -> bool:
+        return "bowl" in self.raw.objects_dict[self.obj].category_name
+
+    def choose_grasp(self) -> None:
+        """Grasp point in the object's frame (``grasp_local``) and gripper yaw relative to the object."""
+        lo, hi = self.aabb(self.obj, local=True)
+        pos, rot = self.pose(self.obj)
+        self.obj_height = hi[2] - lo[2]
+        if self.is_bowl():
+            radius = 0.5 * min(hi[0] - lo[0], hi[1] - lo[1]) - self.rng.uniform(0.005, 0.008)
+            phi = self.rim_angle(pos, radius)
+            u = rot.T @ np.array([np.cos(phi), np.sin(phi), 0.0])
+            z = hi[2] - self.rng.uniform(0.010, 0.016)
+            self.grasp_local = np.array([u[0] * radius, u[1] * radius, z])
+            closing = phi   # world angle of the closing axis: radial
+        else:
+            centre = 0.5 * (lo + hi)
+            depth = self.rng.uniform(0.015, 0.025)
+            z = max(hi[2] - depth, lo[2] + FINGER_BELOW_SITE + 0.002)   # fingertips stay off the support
+            self.grasp_local = np.array([centre[0], centre[1], z]) + np.array([*self.rng.uniform(-0.003, 0.003, 2), 0])
+            narrow_x = (hi[0] - lo[0]) <= (hi[1] - lo[1])
+            closing = yaw_of(rot) + (0.0 if narrow_x else np.pi / 2)   # close across the narrower side
+        # top_down(yaw) closes along world angle yaw + 90 deg; the gripper is symmetric under a half turn
+        self.yaw = wrap_angle(nearest_symmetric(closing - np.pi / 2, 0.0, np.pi))
+
+    def rim_angle(self, centre, radius: float) -> float:
+        """Direction (world angle, from the bowl centre) of the rim point to hold: toward the robot base,
+        turned by up to +-0.5 rad at random, or the nearest direction whose outer finger is clear."""
+        base = self.arms[0][0].composite_controller.part_controllers["right"].origin_pos
+        toward = float(np.arctan2(base[1] - centre[1], base[0] - centre[0]))
+        pref = toward + self.rng.uniform(-0.5, 0.5)
+        grasp_z = centre[2] + self.obj_height - 0.015
+        for d in sorted(np.linspace(-np.pi, np.pi, 37), key=abs):
+            phi = pref + d
+            u = np.array([np.cos(phi), np.sin(phi)])
+            outer = np.asarray(centre[:2]) + u * (radius + FINGER_REACH * 0.6)
+            if self.point_clear(outer, grasp_z - FINGER_BELOW_SITE, 0.02):
+                return float(phi)
+        return float(pref)
+
+    def point_clear(self, xy, z: float, margin: float) -> bool:
+        """No object other than the held one and its support reaches above ``z`` within ``margin`` of ``xy``."""
+        for n in self.others(self.obj):
+            lo, hi = self.aabb(n)
+            if hi[2] > z and np.all(xy > lo[:2] - margin) and np.all(xy < hi[:2] + margin):
+                return False
+        return True
+
+    def grasp_point(self) -> np.ndarray:
+        pos, rot = self.pose(self.obj)
+        return pos + rot @ self.grasp_local
+
+    def held_bottom(self) -> float:
+        return self.aabb(self.obj)[0][2]
+
+    def holding(self) -> bool:
+        return self.gripper_opening() > self.min_hold_opening
+
+    # -- script steps ----------------------------------------------------------------------------
+    def approach(self) -> np.ndarray:
+        g = self.grasp_point()
+        target = g + self.hover * Z
+        if self.entering():   # fingertips 3 cm over anything within a hand's half width of the way there
+            top = self.clear_height(self.eef_pos(), g, 0.05, (self.obj,), stop_short=0.06)
+            self.safe_z = top + FINGER_BELOW_SITE + 0.03
+        a = self.move(target, self.target_rot, self.speed, safe_z=max(target[2], self.safe_z))
+        if (np.linalg.norm((target - self.eef_pos())[:2]) < 0.01 and abs(target[2] - self.eef_pos()[2]) < 0.02
+                and self.rot_error() < 0.1) or self.phase_t > 80:
+            self.advance()
+        return self.compose([a], [OPEN])
+
+    def descend(self) -> np.ndarray:
+        g = self.grasp_point()
+        a = self.move(g, self.target_rot, 0.5)
+        if self.reached(g, 0.006) or self.stalled() or self.phase_t > 40:
+            self.advance()
+        return self.compose([a], [OPEN])
+
+    def close(self) -> np.ndarray:
+        """Close until the fingers stop (on the object, or shut), then ``close_steps`` more to squeeze."""
+        if self.entering():
+            self.last_opening, self.still = self.gripper_opening(), 0
+        a = self.move(self.grasp_point(), self.target_rot, 0.2)
+        opening = self.gripper_opening()
+        self.still = self.still + 1 if abs(opening - self.last_opening) < 0.0005 and self.phase_t > 2 else 0
+        self.last_opening = opening
+        if self.still >= self.close_steps or self.phase_t > 30:
+            self.advance()
+        return self.compose([a], [CLOSE])
+
+    def lift(self) -> np.ndarray:
+        if self.entering():
+            place = self.place_xy()
+            below = self.eef_pos()[2] - self.held_bottom()
+            lo, hi = self.aabb(self.obj)
+            footprint = 0.5 * float(np.max(hi[:2] - lo[:2])) + 0.005   # what passes under the held object
+            top = self.clear_height(self.eef_pos(), place, footprint, (self.obj,))
+            self.carry_z = max(top + below + self.clearance, self.place_top() + below + self.clearance,
+                               self.eef_pos()[2] + 0.05)
+        if not self.holding():
+            return self.regrasp()
+        target = np.array([*self.eef_pos()[:2], self.carry_z])
+        a = self.move(target, self.target_rot, self.speed)
+        if self.eef_pos()[2] > self.carry_z - 0.02 or self.phase_t > 40:
+            self.advance()
+        return self.compose([a], [CLOSE])
+
+    def carry(self) -> np.ndarray:
+        if not self.holding():
+            return self.regrasp()
+        goal = self.eef_over_place()
+        target = np.array([goal[0], goal[1], self.carry_z])
+        a = self.move(target, self.target_rot, self.speed)
+        if (np.linalg.norm((goal - self.eef_pos())[:2]) < 0.008 and self.eef_speed() < 0.004
+                and self.rot_error() < 0.1) or self.phase_t > 100:
+            self.advance()
+        return self.compose([a], [CLOSE])
+
+    def lower(self) -> np.ndarray:
+        if not self.holding():
+            return self.regrasp()
+        goal = self.eef_over_place()
+        below = self.eef_pos()[2] - self.held_bottom()
+        release_z = self.release_bottom_z() + below
+        target = np.array([goal[0], goal[1], release_z])
+        a = self.move(target, self.target_rot, self.speed if self.eef_pos()[2] > release_z + 0.04 else 0.5)
+        if self.eef_pos()[2] < release_z + 0.004 or (self.phase_t > 5 and self.stalled(4, 0.001)) \
+                or self.phase_t > 60:
+            self.advance()
+        return self.compose([a], [CLOSE])
+
+    def release(self) -> np.ndarray:
+        if self.phase_t >= self.release_steps:
+            self.retreat_to = self.eef_pos() + self.rng.uniform(0.06, 0.1) * Z
+            self.advance()
+        return self.compose([self.arm_action(0, self.eef_pos(), self.target_rot)], [OPEN])
+
+    def retreat(self) -> np.ndarray:
+        return self.compose([self.move(self.retreat_to, self.target_rot, 0.5)], [OPEN])
+
+    def regrasp(self) -> np.ndarray:
+        """The object slipped: plan the grasp again from where it lies now."""
+        self.choose_grasp()
+        self.target_rot = self.top_down(self.yaw)
+        self.advance(self.pick_start)
+        return self.compose([self.arm_action(0, self.eef_pos() + 0.03 * Z, self.target_rot)], [OPEN])
+
+    # -- where to place --------------------------------------------------------------------------
+    def target_is_site(self) -> bool:
+        return self.target in self.raw.object_sites_dict
+
+    def place_xy(self) -> np.ndarray:
+        if self.target_is_site():
+            p = np.array(self.sim.data.get_site_xpos(self.target))
+        else:
+            p = self.pose(self.target)[0]
+        return p[:2] + self.place_dxy
+
+    def eef_over_place(self) -> np.ndarray:
+        """Where the eef must be for the held object's centre to be over the place point."""
+        lo, hi = self.aabb(self.obj)
+        offset = self.eef_pos()[:2] - 0.5 * (lo[:2] + hi[:2])
+        return np.array([*(self.place_xy() + offset), self.eef_pos()[2]])
+
+    def place_top(self) -> float:
+        """Top of the surface the object goes on, or the rim of the container it goes into."""
+        xy = self.place_xy()
+        owner = self.target
+        if self.target_is_site():
+            owner = getattr(self.raw.object_sites_dict[self.target], "parent_name", None)
+            if owner not in self.raw.objects_dict and owner not in self.raw.fixtures_dict:   # a table zone
+                return G.support_z(self.sim, xy, float(self.sim.data.get_site_xpos(self.target)[2]) + 0.05)
+        if self.relation == "in":
+            return self.aabb(owner)[1][2]
+        return G.top_near(self.sim, G.collision_geoms(self.sim.model, self.body(owner)), xy, 0.02)
+
+    def release_bottom_z(self) -> float:
+        """Height of the held object's bottom at which to open the gripper."""
+        return self.place_top() + (0.015 if self.relation == "in" else 0.004)
+
+
+EXPERT_MODULE = __name__
+def _registry() -> dict[str, str]:
+    from uvt.sim.libero.suites import task_names
+
+    out = {name: f"{__name__}:PickPlaceExpert" for suite in ("libero_spatial", "libero_object")
+           for name in task_names(suite)}
+    return out
+
+
+EXPERTS: dict[str, str] = _registry()

@@ -1,0 +1,59 @@
+"""Run a scripted expert on a LIBERO task under the standard protocol, from a seeded fresh scene.
+
+An episode: ``reset(raw, seed)`` (a freshly sampled scene, never a benchmark init state), the
+protocol's ``NUM_WAIT_STEPS`` no-op steps, then expert steps until the BDDL goal holds. The step
+budget counts the wait steps: success must come within ``max_steps`` env steps in all (the
+suite's protocol limit), which is stricter than the protocol's "wait, then max_steps".
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from uvt.sim.libero.env import check_success, reset, wait
+from uvt.sim.libero.suites import NUM_WAIT_STEPS, get_task
+
+
+@dataclass
+class EpisodeStats:
+    seed: int
+    success: bool
+    steps: int          # env steps including the wait steps (at success, or the budget)
+    seconds: float
+
+
+class RawHolder:
+    """The smallest env an expert accepts: ``.raw`` is the robosuite env."""
+
+    def __init__(self, raw):
+        self.raw = raw
+
+
+def expert_class(task: str):
+    from uvt.sim.libero.experts import EXPERTS
+
+    if task not in EXPERTS:
+        raise KeyError(f"no scripted expert for LIBERO task {task!r}; covered: {sorted(EXPERTS)}")
+    module, _, cls = EXPERTS[task].partition(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def run_episode(raw, task: str, seed: int, max_steps: int | None = None) -> EpisodeStats:
+    """One expert episode on ``raw`` (built for ``task``, e.g. by ``make_raw_env(task, render=False)``)."""
+    t = get_task(task)
+    max_steps = t.max_steps if max_steps is None else int(max_steps)
+    t0 = time.perf_counter()
+    reset(raw, seed)
+    wait(raw)
+    expert = expert_class(t.name)(RawHolder(raw), np.random.default_rng([int(seed), 1]))
+    steps = NUM_WAIT_STEPS
+    while steps < max_steps:
+        raw.step(expert.predict_action(None)[0, 0])
+        steps += 1
+        if check_success(raw):
+            return EpisodeStats(int(seed), True, steps, time.perf_counter() - t0)
+    return EpisodeStats(int(seed), False, steps, time.perf_counter() - t0)
