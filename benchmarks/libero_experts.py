@@ -4,8 +4,9 @@
     PYTHONPATH=src python benchmarks/libero_experts.py --suites libero_goal --episodes 10
     PYTHONPATH=src python benchmarks/libero_experts.py --tasks put_the_bowl_on_the_plate --episodes 5
 
-Episode i of a task uses scene seed ``uvt.sim.runner.episode_seed(seed, task, i)`` (a fresh seeded
-reset, never a benchmark init state), then the protocol's 10 wait steps, then the expert, with the
+Episode i of a task uses seed ``uvt.sim.runner.episode_seed(seed, task, i)`` for a fresh seeded
+scene (never a benchmark init state; one that does not settle in place is redrawn, see
+``uvt.sim.libero.env.settled_reset``), then the protocol's 10 wait steps, then the expert, with the
 suite's max steps counting the wait steps (``uvt.sim.libero.rollout``). Every finished episode is
 appended to ``<out>_episodes.jsonl``; a rerun skips the episodes found there. The table is written
 to ``<out>.json`` and ``<out>.md`` after each task.
@@ -101,7 +102,7 @@ def main(argv=None) -> None:
                 for i in todo:
                     s = episode_seed(args.seed, name, i)
                     st = run_episode(raw, name, s)
-                    rec = {"task": name, "index": i, "seed": s, "success": st.success, "steps": st.steps,
+                    rec = {"task": name, "index": i, "seed": s, "scene_seed": st.scene_seed, "success": st.success, "steps": st.steps,
                            "seconds": round(st.seconds, 3), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
                     with log.open("a") as f:
                         f.write(json.dumps(rec) + "\n")

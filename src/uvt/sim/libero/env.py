@@ -34,6 +34,8 @@ from uvt.sim.libero.suites import NUM_WAIT_STEPS, WAIT_ACTION, LiberoTask, get_t
 
 DEFAULT_CAMERAS = ("agentview", "robot0_eye_in_hand")
 PLACEMENT_TRIES = 50   # redraws after a RandomizationError before giving up
+SCENE_TRIES = 20       # redraws of a scene that did not settle in place (settled_reset)
+SETTLE_TOLERANCE = 0.03   # m an object may move sideways while a fresh scene settles
 
 _SEEDED_CLASSES: dict[type, type] = {}
 
@@ -158,6 +160,38 @@ def wait(raw_env, steps: int = NUM_WAIT_STEPS) -> dict:
     for _ in range(steps):
         obs, _, _, _ = raw_env.step(WAIT_ACTION)
     return obs
+
+
+def movable_positions(raw_env) -> np.ndarray:
+    """(n, 3) positions of the scene's movable objects (fixtures excluded)."""
+    return np.array([raw_env.sim.data.body_xpos[raw_env.obj_body_id[n]] for n in raw_env.objects_dict])
+
+
+def scene_seeds(seed: int, tries: int):
+    """``seed`` itself, then a fixed sequence of fallback seeds derived from it."""
+    yield int(seed)
+    for k in range(1, tries):
+        yield int(np.random.SeedSequence([int(seed), k]).generate_state(1)[0])
+
+
+def settled_reset(raw_env, seed: int, tries: int = SCENE_TRIES) -> tuple[dict, int]:
+    """A seeded fresh scene after the protocol's wait steps, and the seed that made it.
+
+    LIBERO's samplers can place two objects overlapping (in "pick up the black bowl between the plate
+    and the ramekin ..." about a third of the scenes): the overlap throws one of them, sometimes off
+    the table. A scene whose objects moved more than ``SETTLE_TOLERANCE`` sideways while settling,
+    or whose goal already holds, is redrawn with the next of ``scene_seeds(seed)``, so a seed still
+    names one scene.
+    """
+    for s in scene_seeds(seed, tries):
+        reset(raw_env, s)
+        raw_env.sim.forward()
+        before = movable_positions(raw_env)
+        obs = wait(raw_env)
+        moved = np.linalg.norm((movable_positions(raw_env) - before)[:, :2], axis=1)
+        if np.all(moved <= SETTLE_TOLERANCE) and not check_success(raw_env):
+            return obs, s
+    raise RuntimeError(f"{type(raw_env).__name__}: no scene settled in place in {tries} tries from seed {seed}")
 
 
 def check_success(raw_env) -> bool:

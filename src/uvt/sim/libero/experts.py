@@ -140,15 +140,25 @@ class PickPlaceExpert(LiberoExpert):
         return "bowl" in self.raw.objects_dict[self.obj].category_name
 
     def choose_grasp(self) -> None:
-        """Grasp point in the object's frame (``grasp_local``) and gripper yaw relative to the object."""
+        """Grasp point in the object's frame (``grasp_local``) and gripper yaw (``yaw``), chosen so that
+        the open gripper at the grasp pose touches nothing but the object."""
         lo, hi = self.aabb(self.obj, local=True)
         pos, rot = self.pose(self.obj)
         self.obj_height = hi[2] - lo[2]
+        self.obstacles = self.obstacle_boxes()
         if self.is_bowl():
             radius = 0.5 * min(hi[0] - lo[0], hi[1] - lo[1]) - self.rng.uniform(0.005, 0.008)
-            phi = self.rim_angle(pos, radius)
-            u = rot.T @ np.array([np.cos(phi), np.sin(phi), 0.0])
             z = hi[2] - self.rng.uniform(0.010, 0.016)
+            base = self.arms[0][0].composite_controller.part_controllers["right"].origin_pos
+            pref = float(np.arctan2(base[1] - pos[1], base[0] - pos[0])) + self.rng.uniform(-0.5, 0.5)
+            candidates = [pref + d for d in sorted(np.linspace(-np.pi, np.pi, 37)[:-1], key=abs)]
+            for phi in candidates:   # the rim point toward the robot, else the nearest one that is free
+                u = np.array([np.cos(phi), np.sin(phi), 0.0])
+                if self.gripper_clear(pos + radius * u + (rot @ [0, 0, z])[2] * Z, phi):
+                    break
+            else:
+                phi = pref
+            u = rot.T @ np.array([np.cos(phi), np.sin(phi), 0.0])
             self.grasp_local = np.array([u[0] * radius, u[1] * radius, z])
             closing = phi   # world angle of the closing axis: radial
         else:
@@ -158,31 +168,34 @@ class PickPlaceExpert(LiberoExpert):
             self.grasp_local = np.array([centre[0], centre[1], z]) + np.array([*self.rng.uniform(-0.003, 0.003, 2), 0])
             narrow_x = (hi[0] - lo[0]) <= (hi[1] - lo[1])
             closing = yaw_of(rot) + (0.0 if narrow_x else np.pi / 2)   # close across the narrower side
-        # top_down(yaw) closes along world angle yaw + 90 deg; the gripper is symmetric under a half turn
-        self.yaw = wrap_angle(nearest_symmetric(closing - np.pi / 2, 0.0, np.pi))
+        # top_down(yaw) closes along world angle yaw + 90 deg; the gripper is symmetric under a half turn:
+        # take the yaw nearest the hand's (kept within +-1.2 rad of the start, far from the wrist's limits)
+        now = float(np.clip(yaw_of(self.eef_rot()) - np.pi / 2, -1.2, 1.2))
+        self.yaw = nearest_symmetric(closing - np.pi / 2, now, np.pi)
 
-    def rim_angle(self, centre, radius: float) -> float:
-        """Direction (world angle, from the bowl centre) of the rim point to hold: toward the robot base,
-        turned by up to +-0.5 rad at random, or the nearest direction whose outer finger is clear."""
-        base = self.arms[0][0].composite_controller.part_controllers["right"].origin_pos
-        toward = float(np.arctan2(base[1] - centre[1], base[0] - centre[0]))
-        pref = toward + self.rng.uniform(-0.5, 0.5)
-        grasp_z = centre[2] + self.obj_height - 0.015
-        for d in sorted(np.linspace(-np.pi, np.pi, 37), key=abs):
-            phi = pref + d
-            u = np.array([np.cos(phi), np.sin(phi)])
-            outer = np.asarray(centre[:2]) + u * (radius + FINGER_REACH * 0.6)
-            if self.point_clear(outer, grasp_z - FINGER_BELOW_SITE, 0.02):
-                return float(phi)
-        return float(pref)
+    def obstacle_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """World boxes (lo, hi), (N, 3) each, of every collision geom of the scene's objects and fixtures
+        except the held object (the table and floor are not among them)."""
+        boxes = [G.geoms_aabb(self.sim, [g]) for n in self.others(self.obj)
+                 for g in G.collision_geoms(self.sim.model, self.body(n))]
+        if not boxes:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        return np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes])
 
-    def point_clear(self, xy, z: float, margin: float) -> bool:
-        """No object other than the held one and its support reaches above ``z`` within ``margin`` of ``xy``."""
-        for n in self.others(self.obj):
-            lo, hi = self.aabb(n)
-            if hi[2] > z and np.all(xy > lo[:2] - margin) and np.all(xy < hi[:2] + margin):
-                return False
-        return True
+    def gripper_clear(self, site, closing: float, margin: float = 0.008) -> bool:
+        """The open gripper with its grip site at ``site`` and its fingers closing along world angle
+        ``closing`` overlaps no obstacle box: both fingers (3.5-6.8 cm out along the closing axis, from
+        their tips up) and the hand (+-10 cm, from 2.4 cm above the site)."""
+        c = np.array([np.cos(closing), np.sin(closing), 0.0])
+        n = np.array([-c[1], c[0], 0.0])
+        pts = [site + a * c + l * n - FINGER_BELOW_SITE * Z for a in (-0.068, -0.05, -0.035, 0.035, 0.05, 0.068)
+               for l in (-0.01, 0.0, 0.01)]
+        pts += [site + a * c + l * n + 0.024 * Z for a in np.linspace(-0.1, 0.1, 9) for l in (-0.03, 0.0, 0.03)]
+        p = np.asarray(pts)[:, None, :]
+        lo, hi = self.obstacles
+        inside = np.all((p[..., :2] > lo[None, :, :2] - margin) & (p[..., :2] < hi[None, :, :2] + margin), axis=-1)
+        level = (hi[None, :, 2] > p[..., 2] - 0.005) & (lo[None, :, 2] < p[..., 2] + 0.08)
+        return not bool(np.any(inside & level))
 
     def grasp_point(self) -> np.ndarray:
         pos, rot = self.pose(self.obj)
@@ -235,10 +248,12 @@ class PickPlaceExpert(LiberoExpert):
             top = self.clear_height(self.eef_pos(), place, footprint, (self.obj,))
             self.carry_z = max(top + below + self.clearance, self.place_top() + below + self.clearance,
                                self.eef_pos()[2] + 0.05)
+            self.lift_from_z = self.eef_pos()[2]
         if not self.holding():
             return self.regrasp()
         target = np.array([*self.eef_pos()[:2], self.carry_z])
-        a = self.move(target, self.target_rot, self.speed)
+        slow = self.eef_pos()[2] < self.lift_from_z + 0.03   # ease it out of its place first
+        a = self.move(target, self.target_rot, 0.4 if slow else self.speed)
         if self.eef_pos()[2] > self.carry_z - 0.02 or self.phase_t > 40:
             self.advance()
         return self.compose([a], [CLOSE])

@@ -1,7 +1,8 @@
 """Run a scripted expert on a LIBERO task under the standard protocol, from a seeded fresh scene.
 
-An episode: ``reset(raw, seed)`` (a freshly sampled scene, never a benchmark init state), the
-protocol's ``NUM_WAIT_STEPS`` no-op steps, then expert steps until the BDDL goal holds. The step
+An episode: ``settled_reset(raw, seed)`` (a freshly sampled scene, never a benchmark init state,
+and the protocol's ``NUM_WAIT_STEPS`` no-op steps; a scene whose objects did not settle in place is
+redrawn), then expert steps until the BDDL goal holds. The step
 budget counts the wait steps: success must come within ``max_steps`` env steps in all (the
 suite's protocol limit), which is stricter than the protocol's "wait, then max_steps".
 """
@@ -14,13 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uvt.sim.libero.env import check_success, reset, wait
+from uvt.sim.libero.env import check_success, settled_reset
 from uvt.sim.libero.suites import NUM_WAIT_STEPS, get_task
 
 
 @dataclass
 class EpisodeStats:
-    seed: int
+    seed: int           # the episode's seed
+    scene_seed: int     # the seed of the scene it ran on (differs when a scene had to be redrawn)
     success: bool
     steps: int          # env steps including the wait steps (at success, or the budget)
     seconds: float
@@ -47,13 +49,12 @@ def run_episode(raw, task: str, seed: int, max_steps: int | None = None) -> Epis
     t = get_task(task)
     max_steps = t.max_steps if max_steps is None else int(max_steps)
     t0 = time.perf_counter()
-    reset(raw, seed)
-    wait(raw)
+    _, scene_seed = settled_reset(raw, seed)
     expert = expert_class(t.name)(RawHolder(raw), np.random.default_rng([int(seed), 1]))
     steps = NUM_WAIT_STEPS
     while steps < max_steps:
         raw.step(expert.predict_action(None)[0, 0])
         steps += 1
         if check_success(raw):
-            return EpisodeStats(int(seed), True, steps, time.perf_counter() - t0)
-    return EpisodeStats(int(seed), False, steps, time.perf_counter() - t0)
+            return EpisodeStats(int(seed), scene_seed, True, steps, time.perf_counter() - t0)
+    return EpisodeStats(int(seed), scene_seed, False, steps, time.perf_counter() - t0)
