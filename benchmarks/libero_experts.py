@@ -3,6 +3,7 @@
     PYTHONPATH=src python benchmarks/libero_experts.py --episodes 50                  # every covered task
     PYTHONPATH=src python benchmarks/libero_experts.py --suites libero_goal --episodes 10
     PYTHONPATH=src python benchmarks/libero_experts.py --tasks put_the_bowl_on_the_plate --episodes 5
+    PYTHONPATH=src python benchmarks/libero_experts.py --costs      # step / reset / render timings
 
 Episode i of a task uses seed ``uvt.sim.runner.episode_seed(seed, task, i)`` for a fresh seeded
 scene (never a benchmark init state; one that does not settle in place is redrawn, see
@@ -63,6 +64,49 @@ def write_tables(out: Path, rows: list[dict], meta: dict) -> None:
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
+def measure_costs(task: str, steps: int = 30) -> list[dict]:
+    """Seconds per physics step, per reset (soft, and settled: reset + 10 wait steps), per rendered
+    step at 64/128 px with one/two cameras, with robosuite's render defaults and with
+    ``uvt.sim.env.apply_fast_render`` (no shadows/reflections/skybox/MSAA)."""
+    from uvt.sim.env import apply_fast_render
+    from uvt.sim.libero.env import make_raw_env, reset, settled_reset
+
+    rows = []
+    zero = np.zeros(7)
+
+    def per_step(raw) -> float:
+        raw.step(zero)   # warm-up (first render allocates buffers)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            raw.step(zero)
+        return (time.perf_counter() - t0) / steps
+
+    t0 = time.perf_counter()
+    raw = make_raw_env(task, render=False)
+    rows.append({"what": "build, physics only (incl. imports)", "seconds": time.perf_counter() - t0})
+    rows.append({"what": "step, physics only", "seconds": per_step(raw)})
+    t0 = time.perf_counter()
+    for s in range(5):
+        reset(raw, s)
+    rows.append({"what": "reset (hard_reset=False)", "seconds": (time.perf_counter() - t0) / 5})
+    t0 = time.perf_counter()
+    for s in range(5):
+        settled_reset(raw, s)
+    rows.append({"what": "settled_reset (reset + 10 wait steps, redraws included)", "seconds": (time.perf_counter() - t0) / 5})
+    raw.close()
+    for size in (64, 128):
+        for cams in (("agentview",), ("agentview", "robot0_eye_in_hand")):
+            raw = make_raw_env(task, render=True, image_size=size, cameras=cams)
+            reset(raw, 0)
+            default = per_step(raw)
+            apply_fast_render(raw)
+            fast = per_step(raw)
+            raw.close()
+            for mode, sec in (("robosuite defaults", default), ("fast render", fast)):
+                rows.append({"what": f"step, {size} px, {len(cams)} camera(s), {mode}", "seconds": sec})
+    return rows
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--suites", nargs="*", default=None, help="default: every suite with an expert")
@@ -70,11 +114,18 @@ def main(argv=None) -> None:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="docs/libero/expert_success", help="path stem of the .json/.md/_episodes.jsonl")
+    ap.add_argument("--costs", action="store_true", help="print step/reset/render timings instead")
+    ap.add_argument("--costs-task", default="pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate")
     args = ap.parse_args(argv)
 
     import torch
 
     torch.set_num_threads(1)
+    if args.costs:
+        print(f"| {args.costs_task} | seconds |\n| --- | --- |")
+        for r in measure_costs(args.costs_task):
+            print(f"| {r['what']} | {r['seconds']:.3f} |", flush=True)
+        return
     from uvt.sim.libero.env import make_raw_env
     from uvt.sim.libero.experts import EXPERTS
     from uvt.sim.libero.rollout import run_episode
