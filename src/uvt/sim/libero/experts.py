@@ -163,7 +163,7 @@ class PickPlaceExpert(LiberoExpert):
             closing = phi   # world angle of the closing axis: radial
         else:
             centre = 0.5 * (lo + hi)
-            depth = self.rng.uniform(0.015, 0.025)
+            depth = self.rng.uniform(0.012, 0.02)   # the palm is ~2.4 cm above the grip site
             z = max(hi[2] - depth, lo[2] + FINGER_BELOW_SITE + 0.002)   # fingertips stay off the support
             self.grasp_local = np.array([centre[0], centre[1], z]) + np.array([*self.rng.uniform(-0.003, 0.003, 2), 0])
             narrow_x = (hi[0] - lo[0]) <= (hi[1] - lo[1])
@@ -211,9 +211,10 @@ class PickPlaceExpert(LiberoExpert):
     def approach(self) -> np.ndarray:
         g = self.grasp_point()
         target = g + self.hover * Z
-        if self.entering():   # fingertips 3 cm over anything within a hand's half width of the way there
+        if self.entering():   # fingertips 3 cm over anything within a hand's half width of the way there,
+            # and over the object itself until above it (the open fingers reach 7 cm to either side)
             top = self.clear_height(self.eef_pos(), g, 0.05, (self.obj,), stop_short=0.06)
-            self.safe_z = top + FINGER_BELOW_SITE + 0.03
+            self.safe_z = max(top, self.aabb(self.obj)[1][2]) + FINGER_BELOW_SITE + 0.03
         a = self.move(target, self.target_rot, self.speed, safe_z=max(target[2], self.safe_z))
         if (np.linalg.norm((target - self.eef_pos())[:2]) < 0.01 and abs(target[2] - self.eef_pos()[2]) < 0.02
                 and self.rot_error() < 0.1) or self.phase_t > 80:
@@ -222,7 +223,8 @@ class PickPlaceExpert(LiberoExpert):
 
     def descend(self) -> np.ndarray:
         g = self.grasp_point()
-        a = self.move(g, self.target_rot, 0.5)
+        # unit gain, slowing over the last few cm: an overshoot rams the object into the palm
+        a = self.move(g, self.target_rot, float(np.clip(np.linalg.norm(g - self.eef_pos()) / 0.04, 0.2, 0.6)), gain=1.0)
         if self.reached(g, 0.006) or self.stalled() or self.phase_t > 40:
             self.advance()
         return self.compose([a], [OPEN])
