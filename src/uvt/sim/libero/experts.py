@@ -335,11 +335,16 @@ class PickPlaceExpert(LiberoExpert):
 
 
 EXPERT_MODULE = __name__
+GOAL_PICK_PLACE = ("put_the_bowl_on_the_stove", "put_the_bowl_on_top_of_the_cabinet", "put_the_bowl_on_the_plate",
+                   "put_the_cream_cheese_in_the_bowl", "put_the_wine_bottle_on_top_of_the_cabinet")
+
+
 def _registry() -> dict[str, str]:
     from uvt.sim.libero.suites import task_names
 
     out = {name: f"{__name__}:PickPlaceExpert" for suite in ("libero_spatial", "libero_object")
            for name in task_names(suite)}
+    out.update({name: f"{__name__}:PickPlaceExpert" for name in GOAL_PICK_PLACE})
     return out
 
 
