@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from uvt.sim.experts.base import CLOSE, OPEN, Expert, nearest_symmetric, wrap_angle, yaw_of
+from uvt.sim.experts.base import CLOSE, OPEN, Expert, nearest_symmetric, rot_z, wrap_angle, yaw_of
 from uvt.sim.libero import geometry as G
 
 Z = np.array([0.0, 0.0, 1.0])
@@ -335,6 +335,68 @@ class PickPlaceExpert(LiberoExpert):
 
 
 EXPERT_MODULE = __name__
+class TurnOnStoveExpert(PickPlaceExpert):
+    """Grasp the stove knob's ridge across its width and turn the hand (and knob) counter-clockwise
+    about the knob's axis until the knob is past LIBERO's "on" angle (0.5 rad)."""
+
+    def plan(self) -> None:
+        self.stove = self.goal()[0][1]
+        self.obj, self.target, self.relation = self.stove, None, None   # approach clears the stove's top
+        r = self.rng
+        self.gain = r.uniform(1.2, 1.8)
+        self.speed = r.uniform(0.8, 1.0)
+        self.hover = r.uniform(0.05, 0.09)
+        self.close_steps = int(r.integers(2, 5))
+        self.release_steps = int(r.integers(4, 8))
+        self.turn_goal = r.uniform(0.8, 1.1)     # rad; "on" from 0.5, the joint stops at 2.1
+        self.turn_rate = r.uniform(0.05, 0.08)   # rad per step
+        m = self.sim.model
+        joint = next(j for j in self.raw.fixtures_dict[self.stove].joints if m.joint(j).type[0] == 3)  # the hinge
+        self.knob_joint = m.joint_name2id(joint)
+        self.knob_body = int(m.jnt_bodyid[self.knob_joint])
+        self.choose_grasp()
+        self.target_rot = self.top_down(self.yaw)
+        self.script = [self.approach, self.descend, self.close, self.turn, self.release, self.retreat]
+        self.pick_start = 0
+
+    def choose_grasp(self) -> None:
+        """The ridge: the knob's collision boxes that stand above its disc; close across its width."""
+        m = self.sim.model
+        geoms = G.collision_geoms(m, self.knob_body)
+        tops = np.array([G.geoms_aabb(self.sim, [g])[1][2] for g in geoms])
+        ridge = geoms[tops > tops.min() + 0.01]
+        pos, rot = G.body_pose(self.sim, self.knob_body)
+        lo, hi = G.geoms_aabb(self.sim, ridge, (pos, rot))
+        along_x = (hi[0] - lo[0]) >= (hi[1] - lo[1])
+        centre = 0.5 * (lo + hi)
+        self.grasp_local = np.array([centre[0], centre[1], hi[2] - self.rng.uniform(0.012, 0.018)])
+        ridge_angle = yaw_of(rot) + (0.0 if along_x else np.pi / 2)
+        now = float(np.clip(yaw_of(self.eef_rot()) - np.pi / 2, -1.2, 1.2))
+        self.yaw = nearest_symmetric(ridge_angle, now, np.pi)   # closing axis (yaw + 90 deg) across the ridge
+        self.obstacles = (np.zeros((0, 3)), np.zeros((0, 3)))
+
+    def grasp_point(self) -> np.ndarray:
+        pos, rot = G.body_pose(self.sim, self.knob_body)
+        return pos + rot @ self.grasp_local
+
+    def knob_angle(self) -> float:
+        return float(self.sim.data.qpos[self.sim.model.jnt_qposadr[self.knob_joint]])
+
+    def turn(self) -> np.ndarray:
+        if self.entering():
+            self.turn_rot0, self.turn_pos0, self.angle = self.eef_rot(), self.eef_pos(), 0.0
+        axis = np.array(self.sim.data.xanchor[self.knob_joint])
+        self.angle = min(self.angle + self.turn_rate, self.turn_goal)
+        rz = rot_z(self.angle)
+        target = axis + rz @ (self.turn_pos0 - axis)
+        target[2] = self.turn_pos0[2]
+        self.target_rot = rz @ self.turn_rot0
+        a = self.arm_action(0, target, self.target_rot, gain=self.gain, max_step=0.5, rot_gain=1.5)
+        if self.knob_angle() > self.turn_goal - 0.15 or self.phase_t > 60:
+            self.advance()
+        return self.compose([a], [CLOSE])
+
+
 GOAL_PICK_PLACE = ("put_the_bowl_on_the_stove", "put_the_bowl_on_top_of_the_cabinet", "put_the_bowl_on_the_plate",
                    "put_the_cream_cheese_in_the_bowl", "put_the_wine_bottle_on_top_of_the_cabinet")
 
@@ -345,6 +407,7 @@ def _registry() -> dict[str, str]:
     out = {name: f"{__name__}:PickPlaceExpert" for suite in ("libero_spatial", "libero_object")
            for name in task_names(suite)}
     out.update({name: f"{__name__}:PickPlaceExpert" for name in GOAL_PICK_PLACE})
+    out["turn_on_the_stove"] = f"{__name__}:TurnOnStoveExpert"
     return out
 
 
