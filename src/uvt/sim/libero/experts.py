@@ -78,9 +78,8 @@ class LiberoExpert(Expert):
         ends the segment that far before b (b's own neighbours are passed vertically)."""
         a, b = np.asarray(a_xy, dtype=np.float64)[:2], np.asarray(b_xy, dtype=np.float64)[:2]
         length = np.linalg.norm(b - a)
-        if length <= stop_short:
-            return -np.inf
-        pts = np.linspace(a, b - (b - a) * stop_short / max(length, 1e-9), 12)
+        end = b - (b - a) * min(stop_short / max(length, 1e-9), 1.0)
+        pts = np.linspace(a, end, 12)
         top = -np.inf
         for n in self.others(*exclude):
             lo, hi = self.aabb(n)
@@ -183,9 +182,10 @@ class PickPlaceExpert(LiberoExpert):
         return np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes])
 
     def gripper_clear(self, site, closing: float, margin: float = 0.008) -> bool:
-        """The open gripper with its grip site at ``site`` and its fingers closing along world angle
-        ``closing`` overlaps no obstacle box: both fingers (3.5-6.8 cm out along the closing axis, from
-        their tips up) and the hand (+-10 cm, from 2.4 cm above the site)."""
+        """The open gripper can come straight down to its grip site at ``site``, fingers closing along
+        world angle ``closing``, without meeting an obstacle box: nothing stands above the fingers
+        (3.5-6.8 cm out along the closing axis, from their tips) or the hand (+-10 cm, from 2.4 cm
+        above the site)."""
         c = np.array([np.cos(closing), np.sin(closing), 0.0])
         n = np.array([-c[1], c[0], 0.0])
         pts = [site + a * c + l * n - FINGER_BELOW_SITE * Z for a in (-0.068, -0.05, -0.035, 0.035, 0.05, 0.068)
@@ -194,8 +194,10 @@ class PickPlaceExpert(LiberoExpert):
         p = np.asarray(pts)[:, None, :]
         lo, hi = self.obstacles
         inside = np.all((p[..., :2] > lo[None, :, :2] - margin) & (p[..., :2] < hi[None, :, :2] + margin), axis=-1)
-        level = (hi[None, :, 2] > p[..., 2] - 0.005) & (lo[None, :, 2] < p[..., 2] + 0.08)
-        return not bool(np.any(inside & level))
+        # the gripper comes down from above: anything over a point and under the hand's top (12.6 cm over
+        # the site) blocks
+        above = (hi[None, :, 2] > p[..., 2] - 0.005) & (lo[None, :, 2] < site[2] + 0.126)
+        return not bool(np.any(inside & above))
 
     def grasp_point(self) -> np.ndarray:
         pos, rot = self.pose(self.obj)
@@ -211,9 +213,10 @@ class PickPlaceExpert(LiberoExpert):
     def approach(self) -> np.ndarray:
         g = self.grasp_point()
         target = g + self.hover * Z
-        if self.entering():   # fingertips 3 cm over anything within a hand's half width of the way there,
-            # and over the object itself until above it (the open fingers reach 7 cm to either side)
-            top = self.clear_height(self.eef_pos(), g, 0.05, (self.obj,), stop_short=0.06)
+        if self.entering():   # fingertips 3 cm over anything within a hand's length (+-10 cm) of the way
+            # there, and over the object itself until above it (the open fingers reach 7 cm to either side);
+            # the last 10 cm are passed vertically, and gripper_clear chose a grasp pose clear of them
+            top = self.clear_height(self.eef_pos(), g, 0.1, (self.obj,), stop_short=0.1)
             self.safe_z = max(top, self.aabb(self.obj)[1][2]) + FINGER_BELOW_SITE + 0.03
         a = self.move(target, self.target_rot, self.speed, safe_z=max(target[2], self.safe_z))
         if (np.linalg.norm((target - self.eef_pos())[:2]) < 0.01 and abs(target[2] - self.eef_pos()[2]) < 0.02
@@ -397,6 +400,100 @@ class TurnOnStoveExpert(PickPlaceExpert):
         return self.compose([a], [CLOSE])
 
 
+class OpenDrawerExpert(LiberoExpert):
+    """Grasp a drawer's handle bar head-on (pointing into the drawer, fingers closing vertically
+    across the bar: from above, the drawer above blocks the gap behind the bar) and pull it out
+    along its slide until LIBERO's "open" (14 cm of its 16 cm travel)."""
+
+    drawer: str | None = None     # a BDDL site whose joints are the drawer's slide, e.g. "wooden_cabinet_1_middle_region"
+    OPEN_AT = -0.14               # LIBERO's is_open: slide qpos below this
+
+    def plan(self) -> None:
+        if self.drawer is None:
+            self.drawer = next(g[1] for g in self.goal() if g[0] == "open")
+        r = self.rng
+        self.gain = r.uniform(1.2, 1.8)
+        self.speed = r.uniform(0.8, 1.0)
+        self.standoff = r.uniform(0.07, 0.11)     # in front of the handle before going in
+        self.depth = r.uniform(-0.002, 0.004)     # how far past the bar's centre the grip site goes
+        self.grasp_dz = r.uniform(-0.002, 0.002)
+        self.grasp_along = r.uniform(-0.012, 0.012)
+        self.close_steps = int(r.integers(2, 5))
+        self.pull_speed = r.uniform(0.35, 0.5)
+        self.pull_to = self.OPEN_AT - r.uniform(0.008, 0.015)
+        m = self.sim.model
+        self.slide = m.joint_name2id(self.raw.object_sites_dict[self.drawer].joints[0])
+        self.pull_dir = -np.array(self.sim.data.xaxis[self.slide])   # opening lowers the slide's qpos
+        self.choose_grasp()
+        self.script = [self.approach_front, self.insert, self.close, self.pull, self.release, self.back_off]
+
+    def slide_qpos(self) -> float:
+        return float(self.sim.data.qpos[self.sim.model.jnt_qposadr[self.slide]])
+
+    def choose_grasp(self) -> None:
+        """The handle bar: the drawer body's collision box furthest out along the pull direction."""
+        body = int(self.sim.model.jnt_bodyid[self.slide])
+        geoms = G.collision_geoms(self.sim.model, body)
+        boxes = [G.geoms_aabb(self.sim, [g]) for g in geoms]
+        lo, hi = max(boxes, key=lambda b: float(np.dot(0.5 * (b[0] + b[1]), self.pull_dir)))
+        along = np.cross(self.pull_dir, Z)   # the bar's length direction (horizontal, across the pull)
+        centre = 0.5 * (lo + hi)
+        self.grasp_offset = centre - np.array(self.sim.data.xpos[body]) + self.grasp_along * along \
+            - self.depth * self.pull_dir + self.grasp_dz * Z
+        self.handle_body = body
+        inward = -self.pull_dir
+        options = [np.column_stack([x, np.cross(inward, x), inward]) for x in (Z, -Z)]
+        self.target_rot = min(options, key=lambda R: self.rot_error(0, R))
+
+    def grasp_point(self) -> np.ndarray:
+        return np.array(self.sim.data.xpos[self.handle_body]) + self.grasp_offset
+
+    def approach_front(self) -> np.ndarray:
+        target = self.grasp_point() + self.standoff * self.pull_dir
+        if self.entering():   # fingers (open, +-7 cm vertically) over what lies on the way
+            self.safe_z = max(target[2], self.clear_height(self.eef_pos(), target, 0.06, (), stop_short=0.03)
+                              + FINGER_REACH + 0.02)
+        a = self.move(target, self.target_rot, self.speed, safe_z=self.safe_z)
+        if (self.reached(target, 0.012) and self.rot_error() < 0.08) or self.phase_t > 90:
+            self.advance()
+        return self.compose([a], [OPEN])
+
+    def insert(self) -> np.ndarray:
+        g = self.grasp_point()
+        a = self.move(g, self.target_rot, float(np.clip(np.linalg.norm(g - self.eef_pos()) / 0.04, 0.2, 0.7)), gain=1.0)
+        if self.reached(g, 0.005) or self.stalled() or self.phase_t > 40:
+            self.advance()
+        return self.compose([a], [OPEN])
+
+    def close(self) -> np.ndarray:
+        if self.entering():
+            self.last_opening, self.still = self.gripper_opening(), 0
+        a = self.move(self.grasp_point(), self.target_rot, 0.2, gain=1.0)
+        opening = self.gripper_opening()
+        self.still = self.still + 1 if abs(opening - self.last_opening) < 0.0005 and self.phase_t > 2 else 0
+        self.last_opening = opening
+        if self.still >= self.close_steps or self.phase_t > 30:
+            self.advance()
+        return self.compose([a], [CLOSE])
+
+    def pull(self) -> np.ndarray:
+        # lead the handle by a few cm along the slide: the damped drawer follows the hand
+        target = self.grasp_point() + 0.04 * self.pull_dir
+        a = self.move(target, self.target_rot, self.pull_speed, gain=1.0)
+        if self.slide_qpos() < self.pull_to or self.phase_t > 80:
+            self.advance()
+        return self.compose([a], [CLOSE])
+
+    def release(self) -> np.ndarray:
+        if self.phase_t >= 5:
+            self.back_to = self.eef_pos() + self.rng.uniform(0.06, 0.1) * self.pull_dir
+            self.advance()
+        return self.compose([self.arm_action(0, self.eef_pos(), self.target_rot)], [OPEN])
+
+    def back_off(self) -> np.ndarray:
+        return self.compose([self.move(self.back_to, self.target_rot, 0.5)], [OPEN])
+
+
 GOAL_PICK_PLACE = ("put_the_bowl_on_the_stove", "put_the_bowl_on_top_of_the_cabinet", "put_the_bowl_on_the_plate",
                    "put_the_cream_cheese_in_the_bowl", "put_the_wine_bottle_on_top_of_the_cabinet")
 
@@ -408,6 +505,7 @@ def _registry() -> dict[str, str]:
            for name in task_names(suite)}
     out.update({name: f"{__name__}:PickPlaceExpert" for name in GOAL_PICK_PLACE})
     out["turn_on_the_stove"] = f"{__name__}:TurnOnStoveExpert"
+    out["open_the_middle_drawer_of_the_cabinet"] = f"{__name__}:OpenDrawerExpert"
     return out
 
 
