@@ -58,6 +58,22 @@ def _success(raw_env) -> bool:
     return check_success(raw_env)
 
 
+def _apply_init_state(raw_env, state) -> dict:
+    from uvt.sim.libero.env import set_init_state
+
+    return set_init_state(raw_env, state)
+
+
+def _scene_reset(raw_env, seed: int | None) -> dict:
+    """A freshly sampled scene for ``seed``; one whose objects were placed overlapping and did not settle
+    in place is redrawn (uvt.sim.libero.env.settled_reset), so a seed still names one scene."""
+    from uvt.sim.libero.env import reset, settled_reset
+
+    if seed is None:
+        return reset(raw_env)
+    return settled_reset(raw_env, int(seed))[0]
+
+
 def _paraphrases(language: str, bddl: str) -> tuple[str, ...]:
     lang, own = language.strip(), bddl.strip()
     first = own if own.lower() != lang.lower() else f"{lang} carefully"
@@ -88,6 +104,7 @@ def register_suites() -> list[TaskSpec]:
                 env_kwargs={"bddl_file_name": f"{suite}/{t.name}.bddl"},   # where LIBERO keeps it (relative)
                 success=_success, wait_steps=suites.NUM_WAIT_STEPS, noop=tuple(float(x) for x in suites.WAIT_ACTION),
                 init_states=functools.partial(suites.init_states, suite, t.name),
+                apply_init_state=_apply_init_state, scene_reset=_scene_reset,
                 builder=build_raw_env, mirror_images=True)))
     return out
 
