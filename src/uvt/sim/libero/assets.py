@@ -195,3 +195,24 @@ def _patch_on_the_ground_mount() -> None:
         raise LiberoSetupError("robosuite has no NullMount base; uvt.sim.libero needs robosuite==1.5.2")
     if OnTheGroundPanda.default_base.fget(None) is None:   # the property ignores self
         OnTheGroundPanda.default_base = property(lambda self: "NullMount")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m uvt.sim.libero.assets --check``: set LIBERO up and say where everything is."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description="Check that LIBERO and its assets are installed and set up offline.")
+    ap.add_argument("--check", action="store_true", help="set LIBERO up (idempotent) and print the paths")
+    ap.parse_args(argv)
+    try:
+        s = ensure_libero()
+    except LiberoSetupError as e:
+        print(f"LIBERO is not usable: {e}", file=sys.stderr)
+        return 1
+    print(f"LIBERO ok: package {s.package_dir}, assets {s.asset_tree} (linked at {s.assets_link}), "
+          f"config {s.config_file}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
