@@ -4,7 +4,8 @@
 
 * emits observations in the contract format (docs/architecture.md): ``images`` uint8 (V, 3, H, W) in
   camera order, rendered only for the steps that are observed (``step(a, observe=False)`` skips the
-  cameras, which cost 10-20x a physics step in LIBERO's scenes), ``proprio`` float32 (eef pos 3 + eef quat 4 + gripper qpos 2, per arm, concatenated
+  cameras, which cost 10-20x a physics step in LIBERO's scenes), ``proprio`` float32 (eef pos 3 +
+  eef quat 4 + gripper qpos 2, per arm, concatenated
   over arms), and robosuite's own obs dict under ``raw`` (privileged state for experts);
 * reseeds robosuite's generator on ``reset(seed)``, so one seed gives one initial scene;
 * calls an optional perturbation object's hooks (duck typed: ``on_reset``, ``on_obs``,
@@ -180,7 +181,8 @@ class SimEnv:
         None (proprio and ``raw`` are filled); ``observe()`` renders the current state later."""
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if action.shape != (self.action_dim,):
-            raise ValueError(f"task {self.task.name!r}: action must have shape ({self.action_dim},), got {action.shape}")
+            raise ValueError(f"task {self.task.name!r}: action must have shape ({self.action_dim},), "
+                             f"got {action.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"task {self.task.name!r}: action has non-finite values: {action}")
         raw_obs, reward, _, info = self.raw.step(action)

@@ -54,7 +54,7 @@ class TaskSpec:
     # How the env is built: None is robosuite.make(env_name, ...); else
     # builder(spec, image_size=, cameras=, render=, seed=, controller=) -> a robosuite env without camera obs.
     builder: Callable[..., Any] | None = None
-    mirror_images: bool = False                        # flip frames left-right (LIBERO's convention, see docs/libero.md)
+    mirror_images: bool = False                        # frames flipped left-right (LIBERO's convention, docs/libero.md)
 
     def __post_init__(self):
         if len(self.paraphrases) < 3:
@@ -80,7 +80,8 @@ class TaskSpec:
             raise ValueError(f"task {self.name!r} has no fixed initial states; its scenes are sampled from seeds")
         states = self.init_states()
         if not 0 <= int(index) < len(states):
-            raise IndexError(f"task {self.name!r}: init state {index} requested, it has {len(states)} (0..{len(states) - 1})")
+            raise IndexError(f"task {self.name!r}: init state {index} requested, it has {len(states)} "
+                             f"(0..{len(states) - 1})")
         return states[int(index)]
 
     def make_expert(self, env, rng):
