@@ -5,8 +5,8 @@
 * emits observations in the contract format (docs/architecture.md): ``images`` uint8 (V, 3, H, W) in
   camera order, rendered only for the steps that are observed (``step(a, observe=False)`` skips the
   cameras, which cost 10-20x a physics step in LIBERO's scenes), ``proprio`` float32 (eef pos 3 +
-  eef quat 4 + gripper qpos 2, per arm, concatenated
-  over arms), and robosuite's own obs dict under ``raw`` (privileged state for experts);
+  eef quat 4 + gripper qpos 2, per arm, concatenated over arms), and robosuite's own obs dict under
+  ``raw`` (privileged state for experts);
 * reseeds robosuite's generator on ``reset(seed)``, so one seed gives one initial scene;
 * calls an optional perturbation object's hooks (duck typed: ``on_reset``, ``on_obs``,
   ``instruction``) so ``uvt.sim.perturb`` plugs in without this module importing it;
