@@ -28,7 +28,7 @@ GR.register_sweeps(SWEEPS)
 
 # sweep -> number of jobs (the counts; docs/sweeps.md lists the same)
 GRID_SWEEPS = {"target_ablation": 12, "step_budget": 6, "gamma": 5, "latent_dim": 4, "uvt_loss": 2, "heads": 4,
-               "bimanual": 2}
+               "bimanual": 2, "libero_table3": 24, "libero_heads": 6, "libero_loss": 3}
 HAS_OPTUNA = __import__("importlib.util").util.find_spec("hydra_plugins.hydra_optuna_sweeper") is not None
 
 
@@ -97,8 +97,11 @@ def test_sweep_points_compose_to_what_the_paper_tables_compare():
         ("two_head_villax", "two_head", "villax_like"), ("uvt", "uvt", "univla_like")}
     assert all(c.head.name == "regression" and c.backbone.name == "tiny_qwen" for c in abl)
 
-    bench = _compose(["benchmark=default"])
-    for c in (c for js in jobs.values() for c in js):   # every sweep runs at the one benchmark scale
+    scales = {"default": _compose(["benchmark=default"]),
+              "libero": _compose(["benchmark=libero", "data=libero_spatial"])}
+    bench = scales["default"]
+    for c in (c for js in jobs.values() for c in js):   # every sweep runs at its benchmark's one scale
+        bench = scales["libero" if c.run_name.startswith("libero_") else "default"]
         assert c.benchmark == bench.benchmark
         assert c.policy.max_steps == c.benchmark.late_steps
         assert list(c.eval.every_steps) == [c.benchmark.early_steps]
@@ -110,7 +113,16 @@ def test_sweep_points_compose_to_what_the_paper_tables_compare():
                 continue   # another suite: every one of its tasks, checked below
             assert OmegaConf.select(c, key) == OmegaConf.select(bench, key), key
 
+    bench = scales["default"]
     assert {(c.target.align_loss, c.target.decode_weight) for c in jobs["uvt_loss"]} == {("l2", 0.5), ("l1", 1.0)}
+    lib = jobs["libero_table3"][0]
+    assert (lib.data.suite, lib.eval.suite, lib.data.render_mode, lib.eval.render_mode) == (
+        "libero_spatial", "libero_spatial", "lite", "lite")
+    assert sorted(map(sorted, points["libero_table3"])) == sorted(
+        sorted([f"variant={v}", f"seed={i}"]) for v in ("action", "two_head_univla", "two_head_villax", "uvt")
+        for i in range(6))
+    assert {(c.head.name, c.target.name) for c in jobs["libero_heads"]} == {("flow_matching", "action")}
+    assert {(c.target.align_loss, c.target.decode_weight) for c in jobs["libero_loss"]} == {("l1", 1.0)}
     assert jobs["step_budget"][0].eval.name == "perturbed"
     assert 0 < jobs["step_budget"][0].eval.trials_per_task < bench.eval.trials_per_task
     assert all(c.target.name == "uvt" and c.head.name == "regression" for s in ("gamma", "latent_dim")
