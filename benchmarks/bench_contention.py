@@ -81,7 +81,8 @@ def main() -> None:
                      "trainer_beside_eval": beside["steps_per_s"], "torch_threads": alone["threads"],
                      "eval_alone_env_steps_per_s": ev_alone["env_steps_per_s"],
                      "eval_beside_trainer_env_steps_per_s": ev_beside["env_steps_per_s"]})
-    print("| OMP_WAIT_POLICY | trainer it/s alone | beside eval | ratio | eval env steps/s alone | beside trainer | ratio |")
+    print("| OMP_WAIT_POLICY | trainer it/s alone | beside eval | ratio | eval env steps/s alone | beside trainer "
+          "| ratio |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
         print(f"| {r['omp_wait_policy']} | {r['trainer_alone']:.1f} | {r['trainer_beside_eval']:.1f} | "

@@ -21,8 +21,9 @@ so that load on a shared machine hits all of them alike (ratios are what to read
 plus a physics-only env (no renderer) per scene. Reported per mode: median seconds per step, env build
 seconds, mesh triangles one camera pass draws. Every step checks that qpos is bit-identical across all
 modes (render settings and visual meshes must not touch physics). Images: every ``--every``-th step,
-mean absolute difference (0-255), PSNR, SSIM and the share of pixels off by more than 64 levels, of each camera against ``fast`` (and ``standard`` vs
-``fast`` for scale). A side-by-side PNG (fast | lite | 4x |diff|) per scene goes to ``--png-dir``.
+mean absolute difference (0-255), PSNR, SSIM and the share of pixels off by more than 64 levels, of
+each camera against ``fast`` (and ``standard`` vs ``fast`` for scale). A side-by-side PNG
+(fast | lite | 4x |diff|) per scene goes to ``--png-dir``.
 ``--breakdown`` adds per-camera render milliseconds for each of robosuite's costly flags alone.
 
 GL note: robosuite does not make an env's GL context current before rendering, so with several envs in
@@ -241,7 +242,9 @@ def render_breakdown(fast_env, lite_env, size: int, reps: int = 15) -> dict:
     def set_cfg(env, shadow, refl, sky, ms):
         ctx = env.env.sim._render_context_offscreen
         ctx.gl_ctx.make_current()
-        ctx.scn.flags[F.mjRND_SHADOW], ctx.scn.flags[F.mjRND_REFLECTION], ctx.scn.flags[F.mjRND_SKYBOX] = shadow, refl, sky
+        ctx.scn.flags[F.mjRND_SHADOW] = shadow
+        ctx.scn.flags[F.mjRND_REFLECTION] = refl
+        ctx.scn.flags[F.mjRND_SKYBOX] = sky
         q = env.env.sim.model.vis.quality
         if q.offsamples != ms:
             q.offsamples = ms
@@ -308,7 +311,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default="docs/libero/render_bench.json")
     ap.add_argument("--png-dir", default="docs/libero")
     ap.add_argument("--breakdown", action="store_true", help="per-flag render ms (renders only)")
-    ap.add_argument("--lite", default=DEFAULT_LITE, help="lite variants: name=k=v,k=v;name2=... (first: lite_1cam, PNG)")
+    ap.add_argument("--lite", default=DEFAULT_LITE,
+                    help="lite variants: name=k=v,k=v;name2=... (first: lite_1cam, PNG)")
     ap.add_argument("--cache-root", default=None, help="artifact cache for the lite trees (default $UVT_CACHE)")
     args = ap.parse_args(argv)
     scenes = [(s.split(":")[0], int(s.split(":")[1]) if ":" in s else 0) for s in args.scenes.split(",")]
@@ -326,7 +330,8 @@ def main(argv=None) -> int:
         print(f"[bench] {suite}:{task} ...", file=sys.stderr, flush=True)
         results.append(run_scene(suite, task, sizes, args.steps, args.every, assets,
                                  Path(args.png_dir) if args.png_dir else None, args.breakdown))
-    out = {"command": "python benchmarks/bench_libero_render.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+    out = {"command": ("python benchmarks/bench_libero_render.py "
+                       + " ".join(argv if argv is not None else sys.argv[1:])),
            "steps": args.steps, "every": args.every, "cameras": list(CAMERAS),
            "lite_settings": {k: v.settings.as_dict() for k, v in assets.items()},
            "lite_stats": {k: json.loads((v.path / "stats.json").read_text()) for k, v in assets.items()},
@@ -337,7 +342,8 @@ def main(argv=None) -> int:
     if args.breakdown:
         for r in results:
             for size, s in r["sizes"].items():
-                print(f"\nrender ms per camera, {r['suite']}:{r['task']} {size}px: {json.dumps(s['render_ms_per_camera'])}")
+                print(f"\nrender ms per camera, {r['suite']}:{r['task']} {size}px: "
+                      f"{json.dumps(s['render_ms_per_camera'])}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(out, indent=1))

@@ -134,7 +134,8 @@ def main() -> None:
               f"{args.batch / t:>11.1f}{ratio:>11.3f}")
     print("\nuvt/action step-time ratio (goal <= 1.05): " +
           ", ".join(f"{h}: {med[(h, 'uvt')] / med[(h, 'action')]:.3f}" for h in HEADS))
-    print(f"\npredict_action latency, batch {args.infer_batch} (target action; flow = {conf('head', 'flow_matching')['num_steps']} Euler steps)")
+    print(f"\npredict_action latency, batch {args.infer_batch} (target action; flow = "
+          f"{conf('head', 'flow_matching')['num_steps']} Euler steps)")
     for (head, _), v in latency.items():
         print(f"  {head:<15}{statistics.median(v) * 1e3:8.1f} ms")
 

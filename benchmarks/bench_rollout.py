@@ -121,8 +121,8 @@ def main() -> None:
           f"(vs every 8th) | >= 0.80 |")
     print(f"| runner, zero policy, replan every step | {p1:.1f} | {p1 / r1:.2f} (vs every step) | |")
     if expert:
-        print(f"| runner, scripted expert in the workers (success {100 * expert_success:.0f} %, mean {expert_steps:.0f} "
-              f"steps) | {expert[0]:.1f} | | |")
+        print(f"| runner, scripted expert in the workers (success {100 * expert_success:.0f} %, "
+              f"mean {expert_steps:.0f} steps) | {expert[0]:.1f} | | |")
     print("raw every-8th samples:", [f"{r:.1f}" for r in raw8], " chunk-8 samples:", [f"{r:.1f}" for r in chunk8])
     if args.protocol:
         tasks = get_suite(spec.suite)

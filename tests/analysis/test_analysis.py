@@ -263,7 +263,8 @@ def test_batches_lists_and_constant_dims():
 def test_smoothness_table_and_trajectory_plot():
     clean, noisy = sine_and_noisy(T_=64, d=7)
     table = sm.smoothness_table({"smooth": [clean], "noisy": np.stack([noisy, noisy])})
-    assert table["noisy"]["msj"] > table["smooth"]["msj"] and table["noisy"]["hf_fraction"] > table["smooth"]["hf_fraction"]
+    assert (table["noisy"]["msj"] > table["smooth"]["msj"]
+            and table["noisy"]["hf_fraction"] > table["smooth"]["hf_fraction"])
     assert table["noisy"]["trajectories"] == 2 and table["noisy"]["steps"] == 128
     assert len(table["smooth"]["msj_per_dim"]) == 7
     json.dumps(table)
@@ -386,9 +387,11 @@ def test_tsne_command_writes_figure_and_numbers(run):
     out = run.dir / "analysis"
     saved = json.loads((out / "tsne.json").read_text())
     assert (out / "tsne.png").stat().st_size > 0 and saved["n_points"] == 120
-    assert saved["spaces"]["u"]["original"]["suite"]["silhouette"] == metrics["spaces"]["u"]["original"]["suite"]["silhouette"]
+    assert (saved["spaces"]["u"]["original"]["suite"]["silhouette"]
+            == metrics["spaces"]["u"]["original"]["suite"]["silhouette"])
     # the synthetic u_t separates suites, the synthetic actions do not
-    assert saved["spaces"]["u"]["original"]["suite"]["knn_accuracy"] > saved["spaces"]["a"]["original"]["suite"]["knn_accuracy"]
+    assert (saved["spaces"]["u"]["original"]["suite"]["knn_accuracy"]
+            > saved["spaces"]["a"]["original"]["suite"]["knn_accuracy"])
     with pytest.raises(SystemExit, match="unknown argument"):
         ts.main([f"run_dir={run.dir}", "bogus=1"])
 

@@ -315,10 +315,12 @@ def test_load_rejects_bad_files(tmp_path):
     np.savez(p, demo=demo, t=t, codes=np.zeros((2, 4), np.int64), valid=valid, num_tokens=np.int64(4))
     with pytest.raises(ArtifactError, match=r"c.npz: missing array\(s\) \['codebook_size'\]"):
         load_codes(p)
-    np.savez(p, demo=demo, t=t, codes=np.full((2, 4), 9), valid=valid, num_tokens=np.int64(4), codebook_size=np.int64(8))
+    np.savez(p, demo=demo, t=t, codes=np.full((2, 4), 9), valid=valid, num_tokens=np.int64(4),
+             codebook_size=np.int64(8))
     with pytest.raises(ArtifactError, match=r"c.npz: key 'codes': indices outside \[0, 8\)"):
         load_codes(p)
-    np.savez(p, demo=demo, t=t, codes=np.zeros((2, 4), np.int64), valid=valid[:1], num_tokens=np.int64(4), codebook_size=np.int64(8))
+    np.savez(p, demo=demo, t=t, codes=np.zeros((2, 4), np.int64), valid=valid[:1], num_tokens=np.int64(4),
+             codebook_size=np.int64(8))
     with pytest.raises(ArtifactError, match=r"key 'valid': expected bool \(2,\)"):
         load_codes(p)
     q = tmp_path / "u.npz"

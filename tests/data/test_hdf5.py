@@ -54,7 +54,8 @@ def test_writer_round_trip(tmp_path):
             np.testing.assert_array_equal(f.states(name), d["states"])
             want = np.stack([d["obs"]["agentview_image"], d["obs"]["robot0_eye_in_hand_image"]], 1)
             np.testing.assert_array_equal(f.images(name), want.transpose(0, 1, 4, 2, 3))
-            prop = np.concatenate([d["obs"][k] for k in ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")], 1)
+            prop = np.concatenate([d["obs"][k] for k in ("robot0_eef_pos", "robot0_eef_quat",
+                                                         "robot0_gripper_qpos")], 1)
             np.testing.assert_allclose(f.proprio(name), prop, rtol=1e-6)
             assert f.demo_attrs(name)["seed"] == d["seed"]
         train, valid = f.split("train"), f.split("valid")
@@ -74,7 +75,8 @@ def test_split_is_seeded_and_keeps_both_sides():
 
 @pytest.mark.parametrize("change, match", [
     (lambda d: d.update(actions=np.full((5, 7), np.nan)), "actions: contains NaN"),
-    (lambda d: d["obs"].update(agentview_image=d["obs"]["agentview_image"].astype(np.float32)), "obs/agentview_image: expected uint8"),
+    (lambda d: d["obs"].update(agentview_image=d["obs"]["agentview_image"].astype(np.float32)),
+     "obs/agentview_image: expected uint8"),
     (lambda d: d.update(rewards=d["rewards"][:3]), "rewards: length 3 != 5"),
     (lambda d: d.update(actions=np.zeros((0, 7))), "empty demo"),
     (lambda d: d.update(actions=d["actions"].astype(np.int64)), "actions: expected a float array"),
@@ -221,15 +223,20 @@ def _empty_demo(f):
     (_mutate_del("obs/robot0_eef_pos"), r"demo_1: proprio: arm 0: eef position missing"),
     (_mutate_del("obs/agentview_image"), r"demo_1: key 'obs/agentview_image' missing"),
     (_mutate_del("states"), r"demo_1: key 'states' missing"),
-    (_replace("obs/agentview_image", lambda x: x.astype(np.float32)), r"demo_1: key 'obs/agentview_image': expected uint8 \(6, H, W, 3\), got float32"),
+    (_replace("obs/agentview_image", lambda x: x.astype(np.float32)),
+     r"demo_1: key 'obs/agentview_image': expected uint8 \(6, H, W, 3\), got float32"),
     (_replace("actions", lambda x: x.astype(np.int32)), r"demo_1: key 'actions': expected float \(T, d\), got int32"),
-    (_replace("obs/robot0_eef_pos", lambda x: x[:, :2]), r"demo_1: key 'obs/robot0_eef_pos': expected float \(6, 3\), got float32 \(6, 2\)"),
-    (_replace("obs/robot0_eef_quat", lambda x: x[..., None]), r"demo_1: key 'obs/robot0_eef_quat': expected float \(6, 4\)"),
-    (_replace("actions", lambda x: np.where(np.arange(6)[:, None] == 4, np.nan, x)), r"demo_1: key 'actions': NaN or inf at step 4"),
+    (_replace("obs/robot0_eef_pos", lambda x: x[:, :2]),
+     r"demo_1: key 'obs/robot0_eef_pos': expected float \(6, 3\), got float32 \(6, 2\)"),
+    (_replace("obs/robot0_eef_quat", lambda x: x[..., None]),
+     r"demo_1: key 'obs/robot0_eef_quat': expected float \(6, 4\)"),
+    (_replace("actions", lambda x: np.where(np.arange(6)[:, None] == 4, np.nan, x)),
+     r"demo_1: key 'actions': NaN or inf at step 4"),
     (_replace("actions", lambda x: x[:, :6]), r"demo_1: key 'actions': action dim 6 != 7"),
     (_empty_demo, r"demo_1: empty demo"),
     (_replace("rewards", lambda x: x[:5]), r"demo_1: key 'rewards': expected numeric \(6,\)"),
-    (_replace("obs/robot0_gripper_qpos", lambda x: x[:5]), r"demo_1: key 'obs/robot0_gripper_qpos': length \(5,\) != 6"),
+    (_replace("obs/robot0_gripper_qpos", lambda x: x[:5]),
+     r"demo_1: key 'obs/robot0_gripper_qpos': length \(5,\) != 6"),
     (lambda f: f["data"].attrs.__delitem__("env_args"), r"'env_args' \(JSON\) missing"),
     (lambda f: f["data"].attrs.__setitem__("env_args", "not json"), r"'env_args': expected a JSON object"),
     (lambda f: f["data"].attrs.__delitem__("instruction"), r"'instruction' \(instruction\) missing"),

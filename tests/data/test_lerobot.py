@@ -147,7 +147,8 @@ def test_round_trip_keeps_actions_instructions_splits_and_images_within_codec_to
             assert 10 * np.log10(255**2 / (err**2).mean()) > PSNR_MIN, demo.key
             for t in range(demo.length):   # each decoded frame is its own, not a neighbour's
                 near = [u for u in (t - 1, t + 1) if 0 <= u < demo.length]
-                assert all(np.abs(got[t] - want[t]).mean() < np.abs(got[t] - want[u]).mean() for u in near), (demo.key, t)
+                assert all(np.abs(got[t] - want[t]).mean() < np.abs(got[t] - want[u]).mean()
+                           for u in near), (demo.key, t)
     assert seen == set(source)          # every demo came back exactly once
     b = next(iter(dm.train_dataloader()))
     assert b["images"].dtype == torch.uint8 and tuple(b["images"].shape) == (4, 2, 3, H, W)
@@ -276,7 +277,8 @@ def test_a_libero_file_exports_upright_through_its_key_map(tmp_path):
 def _plain_dataset(root: Path, *, fps=10, state_dim=8):
     """A LIBERO-style LeRobot dataset written with LeRobot's API: its own feature names, 3 episodes of
     2 task strings, no meta/uvt.json."""
-    feats = {"observation.images.image": {"dtype": "video", "shape": (H, W, 3), "names": ["height", "width", "channels"]},
+    feats = {"observation.images.image": {"dtype": "video", "shape": (H, W, 3),
+                                          "names": ["height", "width", "channels"]},
              "observation.images.wrist_image": {"dtype": "video", "shape": (H, W, 3),
                                                 "names": ["height", "width", "channels"]},
              "observation.state": {"dtype": "float32", "shape": (state_dim,), "names": None},
@@ -284,8 +286,8 @@ def _plain_dataset(root: Path, *, fps=10, state_dim=8):
     ds = lerobot_api().LeRobotDataset.create("someone/libero_like", fps=fps, features=feats, root=root)
     rng = np.random.default_rng(3)
     made = []
-    for ep, (T, task) in enumerate([(6, "Put the bowl on the plate."), (8, "open the drawer"),
-                                    (5, "Put the bowl on the plate.")]):
+    for _ep, (T, task) in enumerate([(6, "Put the bowl on the plate."), (8, "open the drawer"),
+                                     (5, "Put the bowl on the plate.")]):
         img, wrist = frames(T, rng)
         acts = rng.normal(size=(T, 7)).astype(np.float32)
         state = rng.normal(size=(T, state_dim)).astype(np.float32)
@@ -358,7 +360,8 @@ def test_feature_map_errors_name_the_feature_and_list_what_the_dataset_has(expor
         load_lerobot_demos(root, {"state": "observation.images.agentview"})
     with pytest.raises(LeRobotDataError, match=r"tasks \['Push'\] not found; the dataset holds \['Lift', 'Stack'\]"):
         load_lerobot_demos(root, tasks=["Push"])
-    with pytest.raises(ValueError, match=r"feature_map: unknown field\(s\) \['camera'\]; valid: \['cameras', 'state', 'actions'\]"):
+    with pytest.raises(ValueError, match=r"feature_map: unknown field\(s\) \['camera'\]; "
+                                         r"valid: \['cameras', 'state', 'actions'\]"):
         make_feature_map({"camera": ["x"]})
 
 

@@ -191,7 +191,8 @@ def test_configs_build_the_specified_lams(name, cls, n, k):
     lam = build_lam(c)
     assert type(lam).__name__ == cls and (lam.num_tokens, lam.codebook_size) == (n, k)
     # the data group's values win when composed with it
-    both = OmegaConf.merge({"data": {"frame_gap": 5, "image_size": 128}}, {"lam": OmegaConf.load(CONF / f"{name}.yaml")})
+    both = OmegaConf.merge({"data": {"frame_gap": 5, "image_size": 128}},
+                           {"lam": OmegaConf.load(CONF / f"{name}.yaml")})
     assert both.lam.frame_gap == 5 and both.lam.model.image_size == 128
 
 
@@ -216,19 +217,19 @@ def test_bad_indices_and_codes_files_fail(tmp_path, trained):
 
     _, lam, _, _ = trained
     v_t, _ = batch_frames(2)
-    with pytest.raises(ValueError, match=r"\[0, %d\)" % lam.codebook_size):
+    with pytest.raises(ValueError, match=rf"\[0, {lam.codebook_size}\)"):
         lam.decode(v_t, torch.full((2, 4), lam.codebook_size, dtype=torch.int64))
     with pytest.raises(ValueError, match=r"expected shape \(B, 4\)"):
         lam.decode(v_t, torch.zeros(2, 3, dtype=torch.int64))
     path = save_codes(tmp_path / "codes.npz", np.array(["Toy/demo_0", "Toy/demo_0"]), np.array([0, 1]),
                       np.zeros((2, 3), np.int64), np.array([True, False]), 3, 8)
-    with pytest.raises(ValueError, match=r"N=3 tokens x K=8 .* expects N=4, K=%d" % lam.codebook_size):
+    with pytest.raises(ValueError, match=rf"N=3 tokens x K=8 .* expects N=4, K={lam.codebook_size}"):
         check_codes_match(load_codes(path), lam.num_tokens, lam.codebook_size, str(path))
     with pytest.raises(ArtifactError, match="num_tokens"):
         load_codes(path, expect_tokens=lam.num_tokens)
     bad = {"codes": np.array([[0, 1, 2, 99]]), "valid": np.array([True]), "num_tokens": 4,
            "codebook_size": lam.codebook_size}
-    with pytest.raises(ValueError, match=r"must lie in \[0, %d\)" % lam.codebook_size):
+    with pytest.raises(ValueError, match=rf"must lie in \[0, {lam.codebook_size}\)"):
         check_codes_match(bad, 4, lam.codebook_size)
 
 

@@ -328,7 +328,8 @@ def test_bad_server_settings_fail_at_start_up(policy, tmp_path):
 
     with pytest.raises(ValueError, match="max_queue must be a positive integer, got 0"):
         PolicyServer(policy, max_queue=0)
-    with pytest.raises(TypeError, match=r"object has no \['reset', 'predict_action', 'image_hw'.*'proprio_dim'\] of uvt.core.protocols.ServedPolicy"):
+    with pytest.raises(TypeError, match=r"object has no \['reset', 'predict_action', 'image_hw'.*'proprio_dim'\] "
+                                        r"of uvt.core.protocols.ServedPolicy"):
         PolicyServer(object())
     with pytest.raises(FileNotFoundError, match="not found"):
         serve_checkpoint(tmp_path / "missing.ckpt")

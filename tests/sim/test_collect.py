@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
-from uvt.data.hdf5 import validate_file
+from uvt.data.hdf5 import DemoFileError, validate_file
 from uvt.sim.collect import collect_task, main
 from uvt.sim.env import make_env
 from uvt.sim.experts.single_arm import LiftExpert
@@ -70,7 +70,7 @@ def test_replaying_the_recorded_states_reproduces_success(lift_file):
 def test_interrupted_collection_resumes_to_the_same_demos(lift_file, tmp_path):
     part = collect_task("Lift", tmp_path, stop_after=1, **SETTINGS)     # "killed" after one attempt
     assert part.name == "Lift.hdf5.part" and not (tmp_path / "Lift.hdf5").exists()
-    with pytest.raises(Exception):
+    with pytest.raises(DemoFileError, match="unfinished"):
         validate_file(part)                                              # never mistaken for a finished file
     resumed = collect_task("Lift", tmp_path, **SETTINGS)
     assert resumed == tmp_path / "Lift.hdf5"

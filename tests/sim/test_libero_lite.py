@@ -162,7 +162,8 @@ def test_build_decimates_visual_meshes_only_and_leaves_sources_alone(tmp_path):
     assert not (out / "visual" / "ball_vis.msh").is_symlink()
     assert len(lite.read_msh(out / "visual" / "ball_vis.msh").faces) < 0.2 * len(uv_sphere().faces)
     for kept in ("ball_col.stl", "visual/shared.msh", "ball.xml"):  # collision, mixed use, XML: links
-        assert (out / kept).is_symlink() and (out / kept).resolve() == (root / "stable_scanned_objects/ball" / kept).resolve()
+        assert ((out / kept).is_symlink()
+                and (out / kept).resolve() == (root / "stable_scanned_objects/ball" / kept).resolve())
     assert (assets.libero_root / "assets" / "scenes").is_symlink()  # untouched dirs are one link
     import cv2
 

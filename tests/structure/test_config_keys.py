@@ -15,4 +15,5 @@ def test_hydra_exclude_keys_follow_the_result_neutral_keys():
     listed = list(hydra.job.config.override_dirname.exclude_keys)
     assert sorted(listed) == sorted(hydra_exclude_keys()), (
         "conf/hydra/default.yaml exclude_keys must be uvt.core.config.hydra_exclude_keys(): "
-        f"missing {sorted(set(hydra_exclude_keys()) - set(listed))}, extra {sorted(set(listed) - set(hydra_exclude_keys()))}")
+        f"missing {sorted(set(hydra_exclude_keys()) - set(listed))}, "
+        f"extra {sorted(set(listed) - set(hydra_exclude_keys()))}")

@@ -57,7 +57,8 @@ def _package(module: str) -> str | None:
 
 def test_every_uvt_package_has_a_layer():
     pkgs = {p.name for p in (SRC / "uvt").iterdir() if p.is_dir() and (p / "__init__.py").is_file()}
-    assert pkgs <= set(LAYER_OF), f"packages without a layer in this test and docs/architecture.md: {pkgs - set(LAYER_OF)}"
+    assert pkgs <= set(LAYER_OF), (
+        f"packages without a layer in this test and docs/architecture.md: {pkgs - set(LAYER_OF)}")
     loose = sorted(p.name for p in (SRC / "uvt").glob("*.py") if p.name != "__init__.py")
     assert not loose, f"top-level modules outside every package (give them a package): {loose}"
 

@@ -281,7 +281,7 @@ def _job_dirs(tmp):
 def test_failed_job_is_reported_the_others_finish_exit_is_nonzero(multirun):
     tmp, res, _ = multirun
     dirs = _job_dirs(tmp)
-    for (w, until), d in dirs.items():
+    for (_w, until), d in dirs.items():
         st = json.loads((d / RF.STATUS_FILE).read_text())
         assert st["started"] and st["finished"] and st["config_hash"]
         if until == "policy":

@@ -133,11 +133,13 @@ def compare_spaces(u: np.ndarray, a_flat: np.ndarray, labels: Mapping[str, np.nd
         if standardize:
             x = StandardScaler().fit_transform(x)
         m = {"dim": int(x.shape[1]),
-             "original": {n: cluster_metrics(x, y, groups=groups, k=k, folds=folds, seed=seed) for n, y in picked.items()}}
+             "original": {n: cluster_metrics(x, y, groups=groups, k=k, folds=folds, seed=seed)
+                          for n, y in picked.items()}}
         if embed:
             e = embed_tsne(x, seed, perplexity)
             result["embedding"][space] = e
-            m["tsne"] = {n: cluster_metrics(e, y, groups=groups, k=k, folds=folds, seed=seed) for n, y in picked.items()}
+            m["tsne"] = {n: cluster_metrics(e, y, groups=groups, k=k, folds=folds, seed=seed)
+                         for n, y in picked.items()}
         result["metrics"]["spaces"][space] = m
     return result
 
@@ -195,7 +197,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     kw = parse_overrides(sys.argv[1:] if argv is None else argv,
                          {"run_dir": str, "max_points": int, "seed": int, "perplexity": float, "chunk": int})
     if "run_dir" not in kw:
-        raise SystemExit("usage: python -m uvt.analysis.tsne run_dir=PATH [max_points=2000 seed=0 perplexity=30 chunk=k]")
+        raise SystemExit("usage: python -m uvt.analysis.tsne run_dir=PATH "
+                         "[max_points=2000 seed=0 perplexity=30 chunk=k]")
     try:
         metrics = run(**kw)
     except RunDirError as e:   # a missing stage/file: the message says what produces it

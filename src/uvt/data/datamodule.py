@@ -117,7 +117,8 @@ class DemoDataModule(L.LightningDataModule):
         codes = (load_codes(self.codes_file, self.expect_tokens, self.expect_codebook)
                  if self.codes_file is not None else None)
         targets = load_targets(self.targets_file) if self.targets_file is not None else None
-        common = dict(chunk=self.chunk, frame_gap=self.frame_gap, action_dim=ds.action_dim, codes=codes, targets=targets, seed=self.seed)
+        common = dict(chunk=self.chunk, frame_gap=self.frame_gap, action_dim=ds.action_dim, codes=codes,
+                      targets=targets, seed=self.seed)
         self.train_dataset = ChunkDataset(ds.splits["train"], ds.instructions,
                                           paraphrases=[self.paraphrases.get(t, []) for t in ds.tasks], **common)
         self.val_dataset = ChunkDataset(ds.splits["valid"], ds.instructions, **common)  # no augmentation
@@ -167,7 +168,8 @@ class DemoDataModule(L.LightningDataModule):
 
     def actions_view(self, split: str = "train") -> dict[str, np.ndarray]:
         """Image-free arrays of a split ('train' or 'valid'): actions (S, k, d), action_mask (S, k),
-        action_dim_mask (S, d), demo (S,), t (S,), task_id (S,). Build the module with ``load_images=False`` to skip frames."""
+        action_dim_mask (S, d), demo (S,), t (S,), task_id (S,). Build the module with
+        ``load_images=False`` to skip frames."""
         self._require_setup()
         datasets = {"train": self.train_dataset, "valid": self.val_dataset}
         if split not in datasets:

@@ -177,7 +177,8 @@ def compute_norm_stats(demos: Sequence[Demo]) -> dict[str, Any]:
             "num_steps": int(sum(d.length for d in demos))}
 
 
-def norm_stats(demo_set: DemoSet, key_map: KeyMap | str | Mapping | None = None, *, cache: bool = True) -> dict[str, Any]:
+def norm_stats(demo_set: DemoSet, key_map: KeyMap | str | Mapping | None = None, *,
+               cache: bool = True) -> dict[str, Any]:
     """Statistics of all demos (both splits) of the set, read from / written to the cache JSON next to
     the files. The cache name hashes the files' names, sizes and mtimes and the key map, so a changed
     file makes a new one. An unwritable data directory only costs the recomputation."""
@@ -286,7 +287,8 @@ class ChunkDataset(Dataset):
     """
 
     def __init__(self, demos: Sequence[Demo], instructions: Sequence[str], *, chunk: int, frame_gap: int,
-                 action_dim: int | None = None, codes: Mapping[str, np.ndarray] | None = None, targets: Mapping[str, np.ndarray] | None = None,
+                 action_dim: int | None = None, codes: Mapping[str, np.ndarray] | None = None,
+                 targets: Mapping[str, np.ndarray] | None = None,
                  paraphrases: Sequence[Sequence[str]] | None = None, seed: int = 0):
         if frame_gap < 1:
             raise ValueError(f"frame_gap must be >= 1, got {frame_gap}")
@@ -295,7 +297,8 @@ class ChunkDataset(Dataset):
         self.chunk, self.frame_gap, self.seed = chunk, frame_gap, seed
         view = action_chunks(self.demos, chunk, action_dim) if self.demos else None
         self._view = view
-        self._demo_idx = np.concatenate([np.full(d.length, i) for i, d in enumerate(self.demos)]) if demos else np.zeros(0, int)
+        self._demo_idx = (np.concatenate([np.full(d.length, i) for i, d in enumerate(self.demos)]) if demos
+                          else np.zeros(0, int))
         # options[task_id]: the instruction and its paraphrases (augmentation draws uniformly)
         self._options = [[ins, *(paraphrases[i] if paraphrases else ())] for i, ins in enumerate(self.instructions)]
         self._codes = _attach(self.demos, codes, "codes", "codes artifact") if codes is not None and demos else None

@@ -190,7 +190,8 @@ def export_lerobot(demos_dir: str | os.PathLike, out_dir: str | os.PathLike, rep
     return summary
 
 
-def _write(api, files: list[DemoFile], part: Path, repo_id: str, fps: int, use_videos: bool, vcodec: str) -> ExportSummary:
+def _write(api, files: list[DemoFile], part: Path, repo_id: str, fps: int, use_videos: bool,
+           vcodec: str) -> ExportSummary:
     first = files[0]
     H, W = first.summary.image_shape
     cams = [camera_feature(camera_name(c)) for c in first.key_map.cameras]

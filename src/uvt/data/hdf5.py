@@ -431,7 +431,8 @@ def _validate_demo(path: Path, km: KeyMap, grp: h5py.Group, name: str, s: FileSu
         bad = int(np.argwhere(~np.isfinite(a))[0, 0])
         raise DemoFileError(f"{path}: {name}: key {km.actions!r}: NaN or inf at step {bad}")
     if s.action_dim not in (-1, a.shape[1]):
-        raise DemoFileError(f"{path}: {name}: key {km.actions!r}: action dim {a.shape[1]} != {s.action_dim} of earlier demos")
+        raise DemoFileError(f"{path}: {name}: key {km.actions!r}: action dim {a.shape[1]} != {s.action_dim} "
+                            "of earlier demos")
     s.action_dim = a.shape[1]
     for key, kinds, ndim, what in (("states", "f", 2, "float (T, S)"), ("rewards", "fiub", 1, "numeric (T,)"),
                                    ("dones", "iub", 1, "uint8/bool (T,)")):
@@ -463,10 +464,12 @@ def _validate_cameras(path: Path, km: KeyMap, obs: h5py.Group, name: str, T: int
             raise DemoFileError(f"{path}: {name}: key 'obs/{cam}' missing (camera; present: {sorted(obs.keys())})")
         ds = obs[cam]
         if ds.dtype != np.uint8 or ds.ndim != 4 or ds.shape[0] != T or ds.shape[-1] != 3:
-            raise DemoFileError(f"{path}: {name}: key 'obs/{cam}': expected uint8 ({T}, H, W, 3), got {ds.dtype} {ds.shape}")
+            raise DemoFileError(f"{path}: {name}: key 'obs/{cam}': expected uint8 ({T}, H, W, 3), "
+                                f"got {ds.dtype} {ds.shape}")
         hw = tuple(ds.shape[1:3])
         if s.image_shape not in ((-1, -1), hw):
-            raise DemoFileError(f"{path}: {name}: key 'obs/{cam}': frame size {hw} != {s.image_shape} of the other cameras/demos")
+            raise DemoFileError(f"{path}: {name}: key 'obs/{cam}': frame size {hw} != {s.image_shape} "
+                                "of the other cameras/demos")
         s.image_shape = hw
 
 

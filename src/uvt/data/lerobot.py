@@ -306,7 +306,8 @@ def _read_sidecar(root: Path, num_episodes: int) -> list[dict] | None:
         if not isinstance(task, str) or not task or "/" in task:
             raise LeRobotDataError(f"{path}: episodes[{i}].task: expected a name without '/', got {task!r}")
         if e.get("split") not in (*SPLITS, None):
-            raise LeRobotDataError(f"{path}: episodes[{i}].split: expected one of {[*SPLITS, None]}, got {e.get('split')!r}")
+            raise LeRobotDataError(f"{path}: episodes[{i}].split: expected one of {[*SPLITS, None]}, "
+                                   f"got {e.get('split')!r}")
     return eps
 
 
@@ -356,7 +357,8 @@ def lerobot_demos_key(root: str | os.PathLike, feature_map: Any = None, cameras:
     of its metadata, parquet and video files (what ``stages.external_demos_key`` does for HDF5 files).
     Pass the data config's ``feature_map`` and ``cameras`` too, so that reading other features is a new key."""
     root, _ = _check_root(root)
-    sig: list[Any] = [(str(p.relative_to(root)), p.stat().st_size, int(p.stat().st_mtime)) for p in _dataset_files(root)]
+    sig: list[Any] = [(str(p.relative_to(root)), p.stat().st_size, int(p.stat().st_mtime))
+                      for p in _dataset_files(root)]
     if feature_map is not None or cameras is not None:
         sig.append(make_feature_map(feature_map, cameras).to_dict())
     return hashlib.sha256(json.dumps(sig).encode()).hexdigest()[:16]
@@ -455,7 +457,8 @@ def load_lerobot_demos(root: str | os.PathLike, feature_map: Any = None, *, came
             if isinstance(dim, bool) or not isinstance(dim, int) or not 1 <= dim <= d:
                 raise LeRobotDataError(f"{root / SIDECAR}: episodes[{row_of[e]}].action_dim={dim!r}: expected 1..{d}")
             if recorded.setdefault(name, dim) != dim:
-                raise LeRobotDataError(f"{root / SIDECAR}: task {name!r} has episodes of action dim {recorded[name]} and {dim}")
+                raise LeRobotDataError(f"{root / SIDECAR}: task {name!r} has episodes of action dim "
+                                       f"{recorded[name]} and {dim}")
         task_dims.update(recorded)
     for e in chosen:  # every file the frames come from, before reading any of them
         files = [meta.get_data_file_path(row_of[e])]
@@ -491,7 +494,8 @@ def load_lerobot_demos(root: str | os.PathLike, feature_map: Any = None, *, came
                 raise LeRobotDataError(f"{where}: episode {e}: {SIDECAR} says action dim {real}, but columns "
                                        f"{real}..{d - 1} of {fm.actions!r} are not zero padding")
             acts = np.ascontiguousarray(acts[:, :real])
-        prop = np.concatenate([np.asarray(frame_table[s])[rows].reshape(T, -1) for s in fm.state], axis=1).astype(np.float32)
+        prop = np.concatenate([np.asarray(frame_table[s])[rows].reshape(T, -1) for s in fm.state],
+                              axis=1).astype(np.float32)
         for what, a in (("actions", acts), ("state", prop)):
             if not np.isfinite(a).all():
                 bad = int(np.argwhere(~np.isfinite(a))[0, 0])
@@ -541,7 +545,8 @@ def _attach_frames(root, meta, table, row_of, demos, fm, spec, frame_table, fps,
                     frames[e], pos = got[pos:pos + T], pos + T
         per_cam[cam] = frames
     for e, dm in demos.items():
-        dm["images"] = np.ascontiguousarray(np.stack([per_cam[c][e] for c in fm.cameras], axis=1).transpose(0, 1, 4, 2, 3))
+        dm["images"] = np.ascontiguousarray(np.stack([per_cam[c][e] for c in fm.cameras],
+                                                     axis=1).transpose(0, 1, 4, 2, 3))
 
 
 def _splits(root, sidecar, row_of, demos, names, train_fraction, split_seed) -> dict[int, str]:
@@ -554,7 +559,7 @@ def _splits(root, sidecar, row_of, demos, names, train_fraction, split_seed) -> 
             unsplit[dm["name"]].append(e)
         else:
             out[e] = s
-    for n, eps in unsplit.items():
+    for _name, eps in unsplit.items():
         if eps:
             train, _ = split_demos([demo_name(e) for e in eps], train_fraction, split_seed)
             keep = set(train)

@@ -30,7 +30,8 @@ class QuantileNormalizer(nn.Module):
         q01 = torch.as_tensor(np.asarray(q01), dtype=torch.float32)
         q99 = torch.as_tensor(np.asarray(q99), dtype=torch.float32)
         if q01.shape != q99.shape or q01.ndim != 1:
-            raise ValueError(f"QuantileNormalizer: q01 {tuple(q01.shape)} and q99 {tuple(q99.shape)} must be equal 1-d shapes")
+            raise ValueError(f"QuantileNormalizer: q01 {tuple(q01.shape)} and q99 {tuple(q99.shape)} "
+                             "must be equal 1-d shapes")
         self.register_buffer("q01", q01)
         self.register_buffer("q99", q99)
         self.eps = eps

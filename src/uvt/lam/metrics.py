@@ -122,7 +122,8 @@ def lam_quality_metrics(lam: LatentActionModel, loader, *, view_index: int | Non
     perm = torch.from_numpy(rng.permutation(s))
     device = next(lam.parameters()).device if isinstance(lam, torch.nn.Module) else torch.device("cpu")
 
-    idx = torch.cat([lam.encode(data["v_t"][i:i + batch_size].to(device), data["v_tk"][i:i + batch_size].to(device))[0].cpu()
+    idx = torch.cat([lam.encode(data["v_t"][i:i + batch_size].to(device),
+                                data["v_tk"][i:i + batch_size].to(device))[0].cpu()
                      for i in range(0, s, batch_size)])
     out = {"num_samples": s, **codebook_stats(idx.numpy(), lam.codebook_size)}
 

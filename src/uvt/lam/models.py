@@ -108,7 +108,8 @@ class LAMBase(nn.Module):
         return self._to_output(out)
 
     @torch.no_grad()
-    def predict_future(self, v_t: torch.Tensor, v_tk: torch.Tensor, indices: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def predict_future(self, v_t: torch.Tensor, v_tk: torch.Tensor,
+                       indices: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(prediction from v_t and the given indices, target from v_tk), both in the LAM's prediction
         space; auxiliary codes (a frozen first-stage codebook) come from the true pair. For metrics."""
         x_t, x_tk = self._inputs(v_t, v_tk)

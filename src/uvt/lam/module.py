@@ -44,7 +44,8 @@ class LAMModule(L.LightningModule):
         usage, ppl = usage_and_perplexity(out["indices"], out["codebook_size"])
         n = int(keep.sum())
         on_step = prefix == "train"
-        self.log(f"{prefix}/loss", out["loss"].detach(), prog_bar=True, batch_size=n, on_step=on_step, on_epoch=not on_step)
+        self.log(f"{prefix}/loss", out["loss"].detach(), prog_bar=True, batch_size=n, on_step=on_step,
+                 on_epoch=not on_step)
         self.log(f"{prefix}/recon", out["recon"], batch_size=n, on_step=on_step, on_epoch=not on_step)
         self.log(f"{prefix}/quant", out["quant"], batch_size=n, on_step=on_step, on_epoch=not on_step)
         if "anchor" in out:

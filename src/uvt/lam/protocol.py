@@ -35,7 +35,8 @@ def check_frames(x: torch.Tensor, image_size: int, name: str = "frames") -> None
     if not isinstance(x, torch.Tensor):
         raise ValueError(f"{name}: expected a torch.Tensor (B, 3, {image_size}, {image_size}), got {type(x).__name__}")
     if x.ndim != 4 or x.shape[1] != 3 or x.shape[2] != image_size or x.shape[3] != image_size:
-        raise ValueError(f"{name}: expected shape (B, 3, {image_size}, {image_size}) channels-first, got {tuple(x.shape)}")
+        raise ValueError(f"{name}: expected shape (B, 3, {image_size}, {image_size}) channels-first, "
+                         f"got {tuple(x.shape)}")
     if x.shape[0] == 0:
         raise ValueError(f"{name}: empty batch")
     if x.dtype == torch.uint8:

@@ -85,7 +85,8 @@ def build_quantizer(cfg: dict | None, dim: int, codebook_size: int) -> CodeQuant
         raise ValueError(f"quantizer.kind={kind!r}: valid choices are {QUANTIZER_KINDS}")
     unknown = sorted(set(cfg) - set(KIND_OPTIONS[kind]))
     if unknown:
-        raise ValueError(f"quantizer options {unknown} do not apply to kind={kind!r}; it takes {list(KIND_OPTIONS[kind])}")
+        raise ValueError(f"quantizer options {unknown} do not apply to kind={kind!r}; "
+                         f"it takes {list(KIND_OPTIONS[kind])}")
     return CodeQuantizer(kind, dim, codebook_size, **cfg)
 
 

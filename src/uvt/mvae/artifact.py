@@ -141,4 +141,5 @@ def precompute_targets(artifact: MVAEArtifact, pairs: PairedChunks, batch_size: 
     u = np.concatenate(us).astype(np.float32)
     valid = np.asarray(pairs.code_valid, dtype=bool)
     u[~valid] = 0.0
-    return {"demo": np.asarray(pairs.demo).astype(str), "t": np.asarray(pairs.t, dtype=np.int64), "u": u, "valid": valid}
+    return {"demo": np.asarray(pairs.demo).astype(str), "t": np.asarray(pairs.t, dtype=np.int64), "u": u,
+            "valid": valid}

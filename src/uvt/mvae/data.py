@@ -81,7 +81,8 @@ def join_codes(actions: np.ndarray, demo: np.ndarray, t: np.ndarray, codes: dict
     """
     for key in ("demo", "t", "codes", "valid", "num_tokens", "codebook_size"):
         if key not in codes:
-            raise PairedDataError(f"{source}: missing key {key!r} (expected demo, t, codes, valid, num_tokens, codebook_size)")
+            raise PairedDataError(f"{source}: missing key {key!r} "
+                                  "(expected demo, t, codes, valid, num_tokens, codebook_size)")
     n_tok, k = int(codes["num_tokens"]), int(codes["codebook_size"])
     row = {(str(d), int(tt)): i for i, (d, tt) in enumerate(zip(codes["demo"], codes["t"]))}
     idx = np.array([row.get((str(d), int(tt)), -1) for d, tt in zip(demo, t)], dtype=np.int64)
@@ -126,8 +127,8 @@ def synthetic_pairs(num_demos: int = 64, steps: int = 60, chunk: int = 8, action
     codes = np.stack([np.searchsorted(edges[:, j], feats[:, j]) for j in range(num_tokens)], 1).astype(np.int64)
     flip = rng.random(codes.shape) < code_noise
     codes[flip] = rng.integers(0, codebook_size, size=int(flip.sum()))
-    return PairedChunks(actions, codes, np.ones(len(actions), bool), np.array(demos), np.concatenate(ts).astype(np.int64),
-                        num_tokens, codebook_size, source="synthetic")
+    return PairedChunks(actions, codes, np.ones(len(actions), bool), np.array(demos),
+                        np.concatenate(ts).astype(np.int64), num_tokens, codebook_size, source="synthetic")
 
 
 class PairedTensorDataset(Dataset):
@@ -147,7 +148,8 @@ class PairedTensorDataset(Dataset):
         return {"actions": self.actions[idx], "codes": self.codes[idx], "code_valid": self.code_valid[idx]}
 
 
-def batch_loader(pairs: PairedChunks, batch_size: int, shuffle: bool, seed: int = 0, drop_last: bool = False) -> DataLoader:
+def batch_loader(pairs: PairedChunks, batch_size: int, shuffle: bool, seed: int = 0,
+                 drop_last: bool = False) -> DataLoader:
     ds = PairedTensorDataset(pairs)
     gen = torch.Generator().manual_seed(seed)
     base = RandomSampler(ds, generator=gen) if shuffle else SequentialSampler(ds)

@@ -78,7 +78,8 @@ class MVAEModule(L.LightningModule):
         """The weighted objective and its parts (what training_step optimises, without logging)."""
         parts = self.compute_losses(batch, sample=self.loss_cfg["sample_latent"])
         c = self.loss_cfg
-        loss = c["action_weight"] * parts["action_l1"] + c["code_weight"] * parts["code_ce"] + self.kl_beta() * parts["kl"]
+        loss = (c["action_weight"] * parts["action_l1"] + c["code_weight"] * parts["code_ce"]
+                + self.kl_beta() * parts["kl"])
         return loss, parts
 
     def training_step(self, batch, batch_idx):

@@ -34,5 +34,6 @@ def build_optimizer(backbone: nn.Module, rest: list[nn.Module], cfg: dict, total
     groups = [g for g in groups if g["params"]]
     opt = torch.optim.AdamW(groups, lr=c["lr"], betas=tuple(c["betas"]), eps=c["eps"], weight_decay=c["weight_decay"])
     total = int(c["total_steps"] or total_steps)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(int(c["warmup_steps"]), total, float(c["min_lr_ratio"])))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(int(c["warmup_steps"]), total,
+                                                                 float(c["min_lr_ratio"])))
     return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step", "frequency": 1}}
