@@ -284,15 +284,16 @@ def test_remote_policy_retries_when_the_server_is_busy(policy):
             np.testing.assert_allclose(g, want, atol=1e-6)
         for x in remotes:
             x.close()
-    with PolicyServer(Slow(policy, 2.0), port=0, max_queue=1) as s:
+    blocked = Slow(policy, 2.0)
+    with PolicyServer(blocked, port=0, max_queue=1) as s:
         r = RemotePolicy("127.0.0.1", s.port, busy_wait_s=0)          # no retry budget: the error surfaces
         blockers = [connect(s.url, max_size=None) for _ in range(2)]    # one running, one filling the queue
-        for ws in blockers:
+        for ws, ready in zip(blockers, (lambda: blocked.calls, s._queue.full)):
             ws.recv()
             ws.send(pack(openpi_obs(rng)))
-        deadline = time.monotonic() + 30   # until one runs and one waits (a loaded machine takes a while)
-        while not s._queue.full() and time.monotonic() < deadline:
-            time.sleep(0.05)
+            deadline = time.monotonic() + 30   # the first runs before the second is sent (a loaded machine is slow)
+            while not ready() and time.monotonic() < deadline:
+                time.sleep(0.02)
         with pytest.raises(RemotePolicyError, match="busy") as e:
             r.predict_action(batch)
         assert e.value.kind == "busy"
