@@ -93,6 +93,11 @@ def measure_costs(task: str, steps: int = 30) -> list[dict]:
     for s in range(5):
         settled_reset(raw, s)
     rows.append({"what": "settled_reset (reset + 10 wait steps, redraws included)", "seconds": (time.perf_counter() - t0) / 5})
+    raw.hard_reset = True   # LIBERO's default: rebuild the model and sim on every reset
+    t0 = time.perf_counter()
+    for s in range(2):
+        reset(raw, s)
+    rows.append({"what": "reset (hard_reset=True, LIBERO's default), physics only", "seconds": (time.perf_counter() - t0) / 2})
     raw.close()
     for size in (64, 128):
         for cams in (("agentview",), ("agentview", "robot0_eye_in_hand")):
