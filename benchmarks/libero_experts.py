@@ -9,8 +9,9 @@ Episode i of a task uses seed ``uvt.sim.runner.episode_seed(seed, task, i)`` for
 scene (never a benchmark init state; one that does not settle in place is redrawn, see
 ``uvt.sim.libero.env.settled_reset``), then the protocol's 10 wait steps, then the expert, with the
 suite's max steps counting the wait steps (``uvt.sim.libero.rollout``). Every finished episode is
-appended to ``<out>_episodes.jsonl``; a rerun skips the episodes found there. The table is written
-to ``<out>.json`` and ``<out>.md`` after each task.
+appended to ``<out>_episodes.jsonl``; a rerun skips the episodes found there. After each task the
+table of every covered task with all its episodes in the log is written to ``<out>.json`` and
+``<out>.md``.
 """
 
 from __future__ import annotations
@@ -148,7 +149,7 @@ def main(argv=None) -> None:
     meta = {"command": "python benchmarks/libero_experts.py " + " ".join(argv if argv is not None else sys.argv[1:]),
             "seed": args.seed, "episodes": args.episodes, "machine": platform.processor() or platform.machine(),
             "render": False}
-    rows = []
+    covered = [t.name for s in SUITES for t in suite_tasks(s) if t.name in EXPERTS]
     for name in names:
         task = get_task(name)
         todo = [i for i in range(args.episodes) if (name, i) not in done]
@@ -166,7 +167,9 @@ def main(argv=None) -> None:
             finally:
                 raw.close()
         row = summarise(task, [done[(name, i)] for i in range(args.episodes)])
-        rows.append(row)
+        # the table holds every covered task whose episodes are all in the log, not just this run's
+        rows = [summarise(get_task(n), [done[(n, i)] for i in range(args.episodes)]) for n in covered
+                if all((n, i) in done for i in range(args.episodes))]
         write_tables(out, rows, meta)
         print(f"{name}: {row['successes']}/{row['episodes']} mean steps {row['mean_steps']} "
               f"({row['seconds_per_episode']:.1f} s/episode)", flush=True)

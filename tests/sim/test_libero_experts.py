@@ -16,11 +16,10 @@ from uvt.sim.libero.experts import EXPERTS  # noqa: E402
 from uvt.sim.libero.rollout import RawHolder, expert_class, run_episode  # noqa: E402
 from uvt.sim.runner import episode_seed  # noqa: E402
 
-GOAL_LEFT_OUT = {"open_the_top_drawer_and_put_the_bowl_inside", "push_the_plate_to_the_front_of_the_stove",
-                 "put_the_wine_bottle_on_the_rack"}
+GOAL_LEFT_OUT = {"open_the_top_drawer_and_put_the_bowl_inside", "put_the_wine_bottle_on_the_rack"}
 
 
-def test_registry_covers_spatial_object_and_seven_goal_tasks():
+def test_registry_covers_spatial_object_and_eight_goal_tasks():
     for suite in ("libero_spatial", "libero_object"):
         assert set(suites.task_names(suite)) <= set(EXPERTS)
     goal = set(suites.task_names("libero_goal"))

@@ -136,7 +136,8 @@ class PickPlaceExpert(LiberoExpert):
 
     # -- grasp choice --------------------------------------------------------------------------
     def is_bowl(self) -> bool:
-        return "bowl" in self.raw.objects_dict[self.obj].category_name
+        """Held by the rim: bowls, and plates (too wide to close around)."""
+        return any(k in self.raw.objects_dict[self.obj].category_name for k in ("bowl", "plate"))
 
     def choose_grasp(self) -> None:
         """Grasp point in the object's frame (``grasp_local``) and gripper yaw (``yaw``), chosen so that
@@ -494,7 +495,7 @@ class OpenDrawerExpert(LiberoExpert):
         return self.compose([self.move(self.back_to, self.target_rot, 0.5)], [OPEN])
 
 
-GOAL_PICK_PLACE = ("put_the_bowl_on_the_stove", "put_the_bowl_on_top_of_the_cabinet", "put_the_bowl_on_the_plate",
+GOAL_PICK_PLACE = ("push_the_plate_to_the_front_of_the_stove", "put_the_bowl_on_the_stove", "put_the_bowl_on_top_of_the_cabinet", "put_the_bowl_on_the_plate",
                    "put_the_cream_cheese_in_the_bowl", "put_the_wine_bottle_on_top_of_the_cabinet")
 
 
