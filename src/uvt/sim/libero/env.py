@@ -3,8 +3,9 @@
 ``make_raw_env(task)`` returns the object LIBERO's ``OffScreenRenderEnv(...).env`` is: the problem
 env ``TASK_MAPPING[problem_name]`` builds from the task's BDDL file, with the Panda under robosuite's
 default OSC_POSE controller (7-d action: eef delta pos/rot in the base frame, +-5 cm / +-0.5 rad at
-+-1, and gripper -1 open / +1 close), 20 Hz control, ``hard_reset=False`` (a LIBERO hard reset
-rebuilds the model: 6-15 s) and ``ignore_done=True`` (the caller owns episode length).
++-1, and gripper -1 open / +1 close), 20 Hz control, ``hard_reset=False`` (LIBERO's default hard
+reset rebuilds the model and sim every time: ~0.8 s physics-only, 30x a soft reset) and
+``ignore_done=True`` (the caller owns episode length).
 
 Seeding. LIBERO's placement samplers (and its open/close and on/off property samplers) draw from
 numpy's *global* generator, not robosuite's ``env.rng``; so reseeding ``env.rng`` alone would not fix
@@ -20,7 +21,7 @@ and places objects that start in or on a fixture (a bowl in a drawer, on a cabin
 its as-loaded pose, i.e. after a hard reset. With ``hard_reset=False`` the second reset would add
 the fixture's offset twice (the bowl of "pick up the black bowl in the top drawer ..." starts 0.9 m
 above the cabinet). So every reset first restores the as-loaded body poses: the same scenes as a
-hard reset, at ~0.1 s instead of 6-15 s.
+hard reset, at ~0.03 s instead of ~0.8 s.
 """
 
 from __future__ import annotations

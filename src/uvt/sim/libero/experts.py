@@ -3,14 +3,15 @@
 An expert is a script: a list of steps (bound methods that return one action and call ``advance()``
 when done), run by ``act()``; ``plan()`` draws the episode's parameters and builds the script. What
 to move where comes from the task's BDDL goal (``raw.parsed_problem["goal_state"]``), so one class
-serves every task of the same kind (all of libero_spatial, all of libero_object).
+serves every task of the same kind (``PickPlaceExpert``: all of libero_spatial and libero_object and
+six libero_goal tasks; ``TurnOnStoveExpert``; ``OpenDrawerExpert``).
 
-Grasps are top-down. A bowl is held by its rim (one finger inside, one outside the wall, the closing
-axis radial), the side toward the robot unless a neighbour is in the way; any other object is
-held across its narrower horizontal side, a little below its top. Carrying climbs over whatever lies
-between the pick and the place point; placing lowers the object until it touches the support (a
-ray cast straight down from under it finds the surface) or, into a container, drops it from just
-above the rim.
+Pick-and-place grasps are top-down. A bowl or plate is held by its rim (one finger inside, one
+outside the wall, the closing axis radial), the side toward the robot unless the gripper would meet
+something on its way down; any other object is held across its narrower horizontal side, a little
+below its top. Carrying climbs over whatever passes under the held object; placing lowers it until
+it is just over the support (the target's collision boxes under it) or stops against it, or, into a
+container, lets it drop from just above the rim.
 
 ``EXPERTS`` maps task names to ``"module:Class"`` strings (what ``TaskSpec.expert`` holds).
 """
@@ -19,7 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from uvt.sim.experts.base import CLOSE, OPEN, Expert, nearest_symmetric, rot_z, wrap_angle, yaw_of
+import mujoco
+
+from uvt.sim.experts.base import CLOSE, OPEN, Expert, nearest_symmetric, rot_z, yaw_of
 from uvt.sim.libero import geometry as G
 
 Z = np.array([0.0, 0.0, 1.0])
@@ -100,9 +103,6 @@ class LiberoExpert(Expert):
                 goal[:2] = p[:2] + np.clip(goal[:2] - p[:2], -0.005, 0.005)   # (almost) straight up first
         return self.arm_action(0, goal, rot, gain=self.gain if gain is None else gain, max_step=speed)
 
-    def settled(self, target, tol: float) -> bool:
-        return self.reached(target, tol) and self.rot_error() < 0.08 and self.eef_speed() < 0.004
-
 
 class PickPlaceExpert(LiberoExpert):
     """Pick the goal's first object and put it on / in the goal's target (see the module docstring).
@@ -135,7 +135,7 @@ class PickPlaceExpert(LiberoExpert):
         self.pick_start = 0
 
     # -- grasp choice --------------------------------------------------------------------------
-    def is_bowl(self) -> bool:
+    def rim_grasp(self) -> bool:
         """Held by the rim: bowls, and plates (too wide to close around)."""
         return any(k in self.raw.objects_dict[self.obj].category_name for k in ("bowl", "plate"))
 
@@ -146,7 +146,7 @@ class PickPlaceExpert(LiberoExpert):
         pos, rot = self.pose(self.obj)
         self.obj_height = hi[2] - lo[2]
         self.obstacles = self.obstacle_boxes()
-        if self.is_bowl():
+        if self.rim_grasp():
             radius = 0.5 * min(hi[0] - lo[0], hi[1] - lo[1]) - self.rng.uniform(0.005, 0.008)
             z = hi[2] - self.rng.uniform(0.010, 0.016)
             base = self.arms[0][0].composite_controller.part_controllers["right"].origin_pos
@@ -355,7 +355,7 @@ class TurnOnStoveExpert(PickPlaceExpert):
         self.turn_goal = r.uniform(0.8, 1.1)     # rad; "on" from 0.5, the joint stops at 2.1
         self.turn_rate = r.uniform(0.05, 0.08)   # rad per step
         m = self.sim.model
-        joint = next(j for j in self.raw.fixtures_dict[self.stove].joints if m.joint(j).type[0] == 3)  # the hinge
+        joint = next(j for j in self.raw.fixtures_dict[self.stove].joints if m.joint(j).type[0] == mujoco.mjtJoint.mjJNT_HINGE)
         self.knob_joint = m.joint_name2id(joint)
         self.knob_body = int(m.jnt_bodyid[self.knob_joint])
         self.choose_grasp()
