@@ -60,8 +60,8 @@ def write_tables(out: Path, rows: list[dict], meta: dict) -> None:
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         mean = f"{r['mean_steps']:.0f}" if r["mean_steps"] is not None else "-"
-        lines.append(f"| {r['suite']} | {r['task']} | {r['successes']}/{r['episodes']} | {100 * r['success_rate']:.0f} % "
-                     f"| {mean} | {r['max_steps'] or '-'} | {r['step_limit']} | {r['seconds_per_episode']:.1f} |")
+        lines.append(f"| {r['suite']} | {r['task']} | {r['successes']}/{r['episodes']} "
+                     f"| {100 * r['success_rate']:.0f} % | {mean} | {r['max_steps'] or '-'} | {r['step_limit']} | {r['seconds_per_episode']:.1f} |")
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
@@ -93,12 +93,14 @@ def measure_costs(task: str, steps: int = 30) -> list[dict]:
     t0 = time.perf_counter()
     for s in range(5):
         settled_reset(raw, s)
-    rows.append({"what": "settled_reset (reset + 10 wait steps, redraws included)", "seconds": (time.perf_counter() - t0) / 5})
+    rows.append({"what": "settled_reset (reset + 10 wait steps, redraws included)",
+                 "seconds": (time.perf_counter() - t0) / 5})
     raw.hard_reset = True   # LIBERO's default: rebuild the model and sim on every reset
     t0 = time.perf_counter()
     for s in range(2):
         reset(raw, s)
-    rows.append({"what": "reset (hard_reset=True, LIBERO's default), physics only", "seconds": (time.perf_counter() - t0) / 2})
+    rows.append({"what": "reset (hard_reset=True, LIBERO's default), physics only",
+                 "seconds": (time.perf_counter() - t0) / 2})
     raw.close()
     for size in (64, 128):
         for cams in (("agentview",), ("agentview", "robot0_eye_in_hand")):
@@ -121,7 +123,8 @@ def main(argv=None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="docs/libero/expert_success", help="path stem of the .json/.md/_episodes.jsonl")
     ap.add_argument("--costs", action="store_true", help="print step/reset/render timings instead")
-    ap.add_argument("--costs-task", default="pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate")
+    ap.add_argument("--costs-task",
+                    default="pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate")
     args = ap.parse_args(argv)
 
     import torch
@@ -159,8 +162,8 @@ def main(argv=None) -> None:
                 for i in todo:
                     s = episode_seed(args.seed, name, i)
                     st = run_episode(raw, name, s)
-                    rec = {"task": name, "index": i, "seed": s, "scene_seed": st.scene_seed, "success": st.success, "steps": st.steps,
-                           "seconds": round(st.seconds, 3), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
+                    rec = {"task": name, "index": i, "seed": s, "scene_seed": st.scene_seed, "success": st.success,
+                           "steps": st.steps, "seconds": round(st.seconds, 3), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
                     with log.open("a") as f:
                         f.write(json.dumps(rec) + "\n")
                     done[(name, i)] = rec

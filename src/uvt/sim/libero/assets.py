@@ -81,7 +81,8 @@ def _check_dists() -> None:
         if got != version:
             warnings.warn(f"{name} {got} is installed; uvt.sim.libero is tested with {version}", stacklevel=3)
     if missing:
-        raise LiberoSetupError(f"LIBERO packages not installed: {', '.join(missing)}. Install them with:\n  {INSTALL_CMD}")
+        raise LiberoSetupError(f"LIBERO packages not installed: {', '.join(missing)}. "
+                               f"Install them with:\n  {INSTALL_CMD}")
 
 
 def _libero_package_dir() -> Path:

@@ -18,9 +18,8 @@ container, lets it drop from just above the rim.
 
 from __future__ import annotations
 
-import numpy as np
-
 import mujoco
+import numpy as np
 
 from uvt.sim.experts.base import CLOSE, OPEN, Expert, nearest_symmetric, rot_z, yaw_of
 from uvt.sim.libero import geometry as G
@@ -189,9 +188,9 @@ class PickPlaceExpert(LiberoExpert):
         above the site)."""
         c = np.array([np.cos(closing), np.sin(closing), 0.0])
         n = np.array([-c[1], c[0], 0.0])
-        pts = [site + a * c + l * n - FINGER_BELOW_SITE * Z for a in (-0.068, -0.05, -0.035, 0.035, 0.05, 0.068)
-               for l in (-0.01, 0.0, 0.01)]
-        pts += [site + a * c + l * n + 0.024 * Z for a in np.linspace(-0.1, 0.1, 9) for l in (-0.03, 0.0, 0.03)]
+        pts = [site + a * c + w * n - FINGER_BELOW_SITE * Z for a in (-0.068, -0.05, -0.035, 0.035, 0.05, 0.068)
+               for w in (-0.01, 0.0, 0.01)]
+        pts += [site + a * c + w * n + 0.024 * Z for a in np.linspace(-0.1, 0.1, 9) for w in (-0.03, 0.0, 0.03)]
         p = np.asarray(pts)[:, None, :]
         lo, hi = self.obstacles
         inside = np.all((p[..., :2] > lo[None, :, :2] - margin) & (p[..., :2] < hi[None, :, :2] + margin), axis=-1)
@@ -355,7 +354,8 @@ class TurnOnStoveExpert(PickPlaceExpert):
         self.turn_goal = r.uniform(0.8, 1.1)     # rad; "on" from 0.5, the joint stops at 2.1
         self.turn_rate = r.uniform(0.05, 0.08)   # rad per step
         m = self.sim.model
-        joint = next(j for j in self.raw.fixtures_dict[self.stove].joints if m.joint(j).type[0] == mujoco.mjtJoint.mjJNT_HINGE)
+        joint = next(j for j in self.raw.fixtures_dict[self.stove].joints
+                     if m.joint(j).type[0] == mujoco.mjtJoint.mjJNT_HINGE)
         self.knob_joint = m.joint_name2id(joint)
         self.knob_body = int(m.jnt_bodyid[self.knob_joint])
         self.choose_grasp()
@@ -406,7 +406,8 @@ class OpenDrawerExpert(LiberoExpert):
     across the bar: from above, the drawer above blocks the gap behind the bar) and pull it out
     along its slide until LIBERO's "open" (14 cm of its 16 cm travel)."""
 
-    drawer: str | None = None     # a BDDL site whose joints are the drawer's slide, e.g. "wooden_cabinet_1_middle_region"
+    # a BDDL site whose joints are the drawer's slide, e.g. "wooden_cabinet_1_middle_region"
+    drawer: str | None = None
     OPEN_AT = -0.14               # LIBERO's is_open: slide qpos below this
 
     def plan(self) -> None:
@@ -495,7 +496,8 @@ class OpenDrawerExpert(LiberoExpert):
         return self.compose([self.move(self.back_to, self.target_rot, 0.5)], [OPEN])
 
 
-GOAL_PICK_PLACE = ("push_the_plate_to_the_front_of_the_stove", "put_the_bowl_on_the_stove", "put_the_bowl_on_top_of_the_cabinet", "put_the_bowl_on_the_plate",
+GOAL_PICK_PLACE = ("push_the_plate_to_the_front_of_the_stove", "put_the_bowl_on_the_stove",
+                   "put_the_bowl_on_top_of_the_cabinet", "put_the_bowl_on_the_plate",
                    "put_the_cream_cheese_in_the_bowl", "put_the_wine_bottle_on_top_of_the_cabinet")
 
 

@@ -22,7 +22,7 @@ import contextlib
 import io
 import os
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -56,7 +56,7 @@ def _check_suite(suite: str) -> None:
         raise KeyError(f"unknown LIBERO suite {suite!r}; valid: {list(SUITES)}")
 
 
-@lru_cache(maxsize=None)
+@cache
 def _suite_tasks(suite: str) -> tuple[LiberoTask, ...]:
     ensure_libero()
     from libero.libero import benchmark, get_libero_path
@@ -86,7 +86,7 @@ def task_names(suite: str) -> list[str]:
     return [t.name for t in suite_tasks(suite)]
 
 
-@lru_cache(maxsize=None)
+@cache
 def _by_name() -> dict[str, LiberoTask]:
     return {t.name: t for s in SUITES for t in _suite_tasks(s)}
 
