@@ -61,7 +61,8 @@ def write_tables(out: Path, rows: list[dict], meta: dict) -> None:
     for r in rows:
         mean = f"{r['mean_steps']:.0f}" if r["mean_steps"] is not None else "-"
         lines.append(f"| {r['suite']} | {r['task']} | {r['successes']}/{r['episodes']} "
-                     f"| {100 * r['success_rate']:.0f} % | {mean} | {r['max_steps'] or '-'} | {r['step_limit']} | {r['seconds_per_episode']:.1f} |")
+                     f"| {100 * r['success_rate']:.0f} % | {mean} | {r['max_steps'] or '-'} | {r['step_limit']} "
+                     f"| {r['seconds_per_episode']:.1f} |")
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
@@ -163,7 +164,8 @@ def main(argv=None) -> None:
                     s = episode_seed(args.seed, name, i)
                     st = run_episode(raw, name, s)
                     rec = {"task": name, "index": i, "seed": s, "scene_seed": st.scene_seed, "success": st.success,
-                           "steps": st.steps, "seconds": round(st.seconds, 3), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
+                           "steps": st.steps, "seconds": round(st.seconds, 3),
+                           "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
                     with log.open("a") as f:
                         f.write(json.dumps(rec) + "\n")
                     done[(name, i)] = rec
