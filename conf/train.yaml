@@ -27,7 +27,7 @@ rerun: false               # -m: run jobs again that finished with the same conf
 objective: null            # a metrics key the job returns to an optimising sweeper (Optuna), e.g. policy/eval/single_arm/success
 
 policy:
-  max_steps: 3000
+  max_steps: 4000
   val_every: 500           # optimiser steps between validation passes
   ckpt_every: 250          # steps between last.ckpt writes (what a killed run resumes from)
   limit_val_batches: 20
@@ -40,3 +40,4 @@ eval:                      # evaluation scenes match the collected data
   tasks: ${data.tasks}
   cameras: ${data.cameras}
   render_mode: ${data.render_mode}
+  every_steps: [1000, 2000]  # evaluated on the way too, so the printed result shows the policy learning

@@ -96,11 +96,16 @@ sections:
     commands:
       - python train.py +experiment=uvt_pi05
     text: >-
-      The README's main command (flow-matching UVT, tiny PaliGemma backbone, all five single-arm tasks)
-      on a fresh clone with an empty cache, in the environment scripts/setup.sh makes. Its metrics.json
-      and evaluation table are kept here. The stages ran once each (a second run takes every upstream
-      stage from the cache); the policy stage includes the rollout evaluation. This is a smoke-scale
-      default, not a benchmark number.
+      The README's main command (flow-matching UVT, tiny PaliGemma backbone) with an empty cache: 50
+      scripted demos each of Lift and Door (64 px, two cameras), the UniVLA-like LAM, the MVAE, u_t, 4000
+      policy steps, evaluated at 1000, 2000 and 4000 steps on 20 trials per task. The default was narrowed
+      to these two tasks (it trained on all five single-arm tasks for 3000 steps until 2026-12-18 and ended
+      at 8 %, two tasks never learned) so that its printed result shows the policy learning within the
+      budget of a cold run on a 2-core machine; the benchmark sweeps below train on all five. This record
+      ran with num_threads=1 data.workers=1 eval.workers=1 beside two other jobs on the 2-core machine:
+      64 min wall time, 38 min of CPU time (time's user). Its metrics.json and evaluation tables are kept
+      here; the stages ran once each (a second run takes every upstream stage from the cache), the policy
+      stage includes the three evaluations. A smoke-scale default, not a benchmark number.
 
   - id: calibration
     kind: report

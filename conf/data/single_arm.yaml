@@ -2,7 +2,9 @@
 suite: single_arm
 format: hdf5                # hdf5 (robomimic layout) | lerobot (a LeRobot v3 dataset as demos_dir)
 demos_dir: null             # your own demos (a dir of HDF5 files, or a LeRobot dataset root): replaces collection (docs/data.md)
-tasks: null                 # null = every task of the suite; or a list of task names
+# The main job's tasks: the two the default policy learns within its budget (docs/results.md, "Default run").
+# The benchmark (conf/benchmark/default.yaml, every sweep) trains on all five: tasks: null.
+tasks: [Lift, Door]         # null = every task of the suite; or a list of task names
 demos_per_task: 50          # successful demos collected per task
 image_size: 64              # H = W of the recorded camera frames
 cameras: [agentview, robot0_eye_in_hand]   # robosuite camera names; batch view order

@@ -138,6 +138,12 @@ def run(cfg: DictConfig) -> dict:
     table = summary["metrics"].get("policy/eval_table")
     if table and Path(table).is_file():
         print(f"\nevaluation ({table}):\n" + Path(table).read_text())
+    history = summary["metrics"].get("policy/eval_history") or {}
+    if len(history) > 1:
+        steps = sorted(history, key=int)
+        print("suite success by training step: " + ", ".join(f"{s}: {100 * float(history[s]):.1f} %" for s in steps))
+        print("longer runs, on all tasks and on LIBERO, with seeds and intervals: docs/results.md "
+              "(python -m uvt.report.results regenerates it)")
     print(f"outputs: {run_dir}")
     write_json_atomic(run_dir / METRICS_FILE, _floats(summary))
     log.info("metrics: %s", run_dir / METRICS_FILE)

@@ -211,8 +211,7 @@ def render_run(sec: dict, page: Page) -> list[str]:
                      [False, False, True])]
     tables = sorted((p for p in d.glob("results_*.md") if p.stem.split("_")[1].isdigit()),
                     key=lambda p: int(p.stem.split("_")[1]))
-    if tables:
-        last = tables[-1]
-        out += [f"Evaluation at {last.stem.split('_')[1]} steps, from [{last.name}]({page.rel(last)}):", "",
-                last.read_text().strip(), ""]
+    for t in tables:   # every evaluated budget: the run's learning curve
+        out += [f"Evaluation at {t.stem.split('_')[1]} steps, from [{t.name}]({page.rel(t)}):", "",
+                t.read_text().strip(), ""]
     return out
