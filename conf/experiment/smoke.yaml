@@ -24,6 +24,8 @@ mvae:
   batch_size: 64
   loss:
     kl_ramp_steps: 20
+eval:
+  every_steps: []       # the 8-step policy is evaluated at the end only
 policy:
   max_steps: 8
   val_every: 4
