@@ -17,3 +17,12 @@ def cache_env(tmp_path, monkeypatch):
     """An isolated artifact cache for the test."""
     monkeypatch.setenv("UVT_CACHE", str(tmp_path / "cache"))
     return tmp_path / "cache"
+
+
+SLOW_TEST_TIMEOUT_S = 3600   # the default (pyproject.toml, --timeout) is for the fast suite
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if item.get_closest_marker("slow") and not item.get_closest_marker("timeout"):
+            item.add_marker(pytest.mark.timeout(SLOW_TEST_TIMEOUT_S))

@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -65,15 +66,21 @@ def free_port() -> int:
 
 
 def start_cli(ckpt, port, *extra):
+    """The server's output goes to a file next to its checkpoint: an unread pipe would fill up and
+    block the server mid-request (the client then waits forever)."""
     cmd = [sys.executable, "-m", "uvt.serve", f"ckpt_path={ckpt}", f"port={port}", "num_threads=1", *extra]
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    log = Path(ckpt).with_name(f"server_{port}.log")
+    with open(log, "w") as out:
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, text=True)
+    proc.log = log
+    return proc
 
 
 def wait_for(proc, port, timeout_s=120) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc.poll() is not None:
-            raise AssertionError(f"server exited {proc.returncode}:\n{proc.stdout.read()[-3000:]}")
+            raise AssertionError(f"server exited {proc.returncode}:\n{proc.log.read_text()[-3000:]}")
         try:
             socket.create_connection(("127.0.0.1", port), timeout=1).close()
             return

@@ -64,7 +64,10 @@ def test_dry_run_lists_every_job_of_each_sweep(tmp_path, sweep, jobs):
     # latent_dim through the joblib launcher, uvt_loss through submitit (its local executor: the SLURM
     # launcher's code path without sbatch): the jobs run in other processes and are collected all the same
     launcher = {"latent_dim": ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"],
-                "uvt_loss": ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"]}.get(sweep, [])
+                # a folder without %j: submitit's local executor fills %j in only after starting the job,
+                # which then races its parent to create that folder (seen as FileNotFoundError under load)
+                "uvt_loss": ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10",
+                             "hydra.launcher.submitit_folder=${hydra.sweep.dir}/.submitit"]}.get(sweep, [])
     res = _train(tmp_path, "-m", f"+sweep={sweep}", "dry_run=true", *launcher, check=0)
     assert f"dry run: {jobs} jobs: {jobs} todo" in res.stdout, res.stdout[-3000:] + res.stderr[-3000:]
     if sweep != "uvt_loss":   # submitit jobs print into <sweep dir>/.submitit/, the parent prints the table
