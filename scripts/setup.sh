@@ -34,5 +34,5 @@ if $PIP show -q opencv-python >/dev/null 2>&1; then
 fi
 python -c "import cv2, torch, robosuite, uvt; print('uvt setup ok: torch', torch.__version__, '| cv2', cv2.__version__)"
 if python -c "import libero" 2>/dev/null; then
-  python -m uvt.sim.libero.assets --check
+  python -m uvt.sim.libero --check
 fi

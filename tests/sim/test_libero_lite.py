@@ -22,6 +22,7 @@ import pytest
 pytest.importorskip("meshoptimizer")
 
 from uvt.sim.libero import lite
+from uvt.sim.libero.assets import LiberoSetupError
 
 SRC = Path(lite.__file__).resolve().parents[3]  # .../src, for subprocesses
 
@@ -219,11 +220,11 @@ def test_import_changes_nothing():
 # -- the real thing: a LIBERO scene, standard vs lite ----------------------------------------------
 def _libero_ready() -> bool:
     try:
+        lite.libero_asset_root()   # the offline setup, before LIBERO's first import
         import libero.libero  # noqa: F401
 
-        lite.libero_asset_root()
         return True
-    except (ImportError, FileNotFoundError):
+    except (ImportError, LiberoSetupError):
         return False
 
 

@@ -199,7 +199,7 @@ def _patch_on_the_ground_mount() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m uvt.sim.libero.assets --check``: set LIBERO up and say where everything is."""
+    """``python -m uvt.sim.libero --check``: set LIBERO up and say where everything is."""
     import argparse
 
     ap = argparse.ArgumentParser(description="Check that LIBERO and its assets are installed and set up offline.")
@@ -214,6 +214,3 @@ def main(argv: list[str] | None = None) -> int:
           f"config {s.config_file}")
     return 0
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())
