@@ -120,9 +120,12 @@ def compare_spaces(u: np.ndarray, a_flat: np.ndarray, labels: Mapping[str, np.nd
         if np.shape(v) != (u.shape[0],):
             raise ValueError(f"compare_spaces: labels[{name!r}] has shape {np.shape(v)}, expected ({u.shape[0]},)")
     groups_all = np.asarray(labels[group_key]) if group_key and group_key in labels else None
-    scored = {name: np.asarray(v) for name, v in labels.items() if name != group_key}
+    # a label with one class (the suite of a one-suite run) cannot be scored: it is left out
+    scored = {name: np.asarray(v) for name, v in labels.items()
+              if name != group_key and len(np.unique(np.asarray(v))) > 1}
     if not scored:
-        raise ValueError(f"compare_spaces: no label to score (got {list(labels)}; {group_key!r} is the group key)")
+        raise ValueError(f"compare_spaces: no label with two or more classes to score (got {list(labels)}; "
+                         f"{group_key!r} is the group key)")
     idx = subsample(scored, max_points, seed)
     groups = groups_all[idx] if groups_all is not None else None
     picked = {name: v[idx] for name, v in scored.items()}
@@ -153,7 +156,7 @@ def plot_tsne(result: dict, label_keys: Sequence[str] | None = None, point_size:
     if not result.get("embedding"):
         raise ValueError("plot_tsne: the result has no embedding; call compare_spaces(..., embed=True)")
     keys = list(label_keys or result["labels"])
-    fig = Figure(figsize=(10, 4.4 * len(keys)))
+    fig = Figure(figsize=(10, 4.8 * len(keys)))
     axes = fig.subplots(len(keys), 2, squeeze=False)
     for r, key in enumerate(keys):
         y = np.asarray(result["labels"][key]).astype(str)
@@ -165,7 +168,7 @@ def plot_tsne(result: dict, label_keys: Sequence[str] | None = None, point_size:
                 m = y == cl
                 ax.scatter(e[m, 0], e[m, 1], s=point_size, color=cmap(i % cmap.N), label=cl, alpha=0.8, linewidths=0)
             met = result["metrics"]["spaces"][space]["original"][key]
-            ax.set_title(f"{SPACES[space]} by {key}\nsilhouette {met['silhouette']:.2f}, "
+            ax.set_title(f"{SPACES[space]} by {key}\nsilhouette {met['silhouette']:.2f}\n"
                          f"k-NN acc {met['knn_accuracy']:.2f} (chance {met['knn_chance']:.2f})", fontsize=10)
             ax.set_xticks([])
             ax.set_yticks([])
