@@ -23,13 +23,30 @@ text: >-
 # (uvt.report.results.claims). `paper` is the only typed number on the page: quoted from the paper, with its
 # source. A section on new data (LIBERO scenes) plugs in by adding its section and its claims here.
 claims:
-  - claim: UVT beats the action baseline at the early budget
+  - claim: UVT beats the action baseline at the early budget (LIBERO-Spatial scenes)
+    paper: "95.0 vs 78.8 (+16.2) on LIBERO-Spatial at 10k steps (Table I, Sec. IV-B; Table III)"
+    section: libero_spatial
+    method: {target: uvt}
+    baseline: {target: action}
+    budget: early
+  - claim: UVT at least matches the action baseline at the late budget (LIBERO-Spatial scenes)
+    paper: "98.6 vs 96.2 (+2.4) on LIBERO-Spatial at 100k steps (Table I)"
+    section: libero_spatial
+    method: {target: uvt}
+    baseline: {target: action}
+    budget: late
+  - claim: u_t groups samples by task more than the action chunk a_t does (LIBERO-Spatial scenes)
+    paper: "t-SNE: u_t groups the LIBERO suites, a_t is heavily intermixed (Sec. IV-F, t-SNE figure; no number)"
+    section: libero_analysis
+    measure: clustering
+    label: task
+  - claim: UVT beats the action baseline at the early budget (robosuite tasks)
     paper: "95.0 vs 78.8 (+16.2) on LIBERO-Spatial at 10k steps (Table I, Sec. IV-B; Table III)"
     section: target_ablation
     method: {target: uvt}
     baseline: {target: action}
     budget: early
-  - claim: UVT at least matches the action baseline at the late budget
+  - claim: UVT at least matches the action baseline at the late budget (robosuite tasks)
     paper: "98.6 vs 96.2 (+2.4) on LIBERO-Spatial at 100k steps (Table I)"
     section: target_ablation
     method: {target: uvt}
@@ -62,7 +79,7 @@ claims:
     method: {target: uvt}
     baseline: {target: action}
     budget: late
-  - claim: u_t groups samples by task more than the action chunk a_t does
+  - claim: u_t groups samples by task more than the action chunk a_t does (robosuite tasks)
     paper: "t-SNE: u_t groups the LIBERO suites, a_t is heavily intermixed (Sec. IV-F, t-SNE figure; no number)"
     section: analysis
     measure: clustering
@@ -106,6 +123,77 @@ sections:
       64 min wall time, 38 min of CPU time (time's user). Its metrics.json and evaluation tables are kept
       here; the stages ran once each (a second run takes every upstream stage from the cache), the policy
       stage includes the three evaluations. A smoke-scale default, not a benchmark number.
+
+  - id: libero_spatial
+    kind: report
+    title: "LIBERO-Spatial scenes: action vs UVT, regression head (the main claim)"
+    dirs: [outputs/libero_vla_adapter_s0, outputs/libero_vla_adapter_s1, outputs/libero_uvt_vla_adapter,
+           outputs/libero_uvt_vla_adapter_s1]
+    tables: [I]
+    compare:
+      baseline: {target: action}
+      against: [{target: uvt}]
+    commands:
+      - >-
+        for s in 0 1; do python train.py +experiment=vla_adapter data=libero_spatial benchmark=libero
+        run_name=libero_vla_adapter_s$s seed=$s policy.max_steps=4000 'eval.every_steps=[2000]'
+        benchmark.early_steps=1000 num_threads=1 eval.workers=1; done
+      - >-
+        python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero
+        run_name=libero_uvt_vla_adapter seed=0 policy.max_steps=4000 'eval.every_steps=[2000]'
+        benchmark.early_steps=1000 num_threads=1 eval.workers=1
+      - >-
+        python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero
+        run_name=libero_uvt_vla_adapter_s1 seed=1 policy.max_steps=4000 'eval.every_steps=[2000]'
+        benchmark.early_steps=1000 num_threads=1 eval.workers=1
+    text: >-
+      The paper's main claim on LIBERO's own scenes (libero_spatial: ten pick-and-place tasks, LIBERO's
+      fixed init states, its 220-step limit and 10 wait steps), at the scale this CPU affords: the
+      VLA-Adapter-like policy (tiny Qwen2, regression head) trained from scratch on 30 scripted
+      demonstrations per task (64 px, agentview + wrist, lite render), on the action chunk or on u_t
+      (the UniVLA-like LAM and the MVAE trained once on the same demos, shared by the seeds). Both
+      targets run the same 4000-step schedule and are evaluated at 2000 and 4000 steps on 10 trials
+      per task (100 episodes per evaluation, init states 0-9). These are lite-render, from-scratch,
+      CPU-scale numbers, not comparable with published LIBERO results. The baseline sits near the
+      floor at both budgets (see the calibration below), so this section answers whether UVT lifts the
+      policy off the floor sooner, not the paper's 78.8-vs-95.0 regime.
+
+  - id: libero_calibration
+    kind: report
+    title: "LIBERO calibration: the action baseline on LIBERO-Spatial at 1000, 2000 and 4000 steps"
+    dirs: [outputs/libero_calib_vla_adapter]
+    tables: [I]
+    commands:
+      - >-
+        python train.py +experiment=vla_adapter data=libero_spatial benchmark=libero
+        run_name=libero_calib_vla_adapter policy.max_steps=6000 'eval.every_steps=[1000,2000,4000]'
+        benchmark.early_steps=1000 num_threads=1 eval.workers=1
+    text: >-
+      The LIBERO benchmark (conf/benchmark/libero.yaml) was meant to be calibrated like the robosuite
+      one: the action baseline between 20 % and 80 % at the early budget. This run trained the
+      action-only policy for a 6000-step schedule and evaluated it on all ten libero_spatial tasks
+      (10 trials each) at 1000, 2000 and 4000 steps; it was stopped after the 4000-step evaluation to
+      free the core for the runs above. The baseline stayed at or near 0 % (it grasps and drops the
+      bowl in some episodes from 2000 steps on), so the 20-80 % band is out of reach at a budget this
+      CPU can repeat over seeds: one such job costs ~40 min alone (docs/sweeps.md). The early / late
+      budgets became 2000 / 4000 steps. Its schedule is longer than the runs above (the learning rate
+      at a given step is higher), so it is reported apart and not pooled with them.
+
+  - id: libero_analysis
+    kind: analysis
+    title: "Analysis of u_t on LIBERO-Spatial: t-SNE"
+    runs:
+      - {name: libero-uvt-upstream, dir: outputs/libero_cache_univla, do: [tsne]}
+    commands:
+      - >-
+        python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero run_until=targets
+        run_name=libero_cache_univla num_threads=1
+      - python -m uvt.analysis.tsne run_dir=outputs/libero_cache_univla
+    text: >-
+      The t-SNE of §IV-F on LIBERO's scenes: u_t of the LIBERO MVAE (the one the UVT runs above share)
+      against the raw action chunk a_t of the same 2000 samples, coloured by task (one suite here, so no
+      suite panel). k-NN accuracy is computed in the original spaces with the folds grouped by
+      demonstration (docs/analysis.md).
 
   - id: calibration
     kind: report

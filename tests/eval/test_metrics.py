@@ -27,6 +27,7 @@ def test_wilson_interval_known_values(x, n, lo, hi):
 
 def test_wilson_interval_edge_cases():
     assert wilson_interval(0, 0) == (0.0, 1.0)
+    assert wilson_interval(0, 100)[0] == 0.0 and wilson_interval(100, 100)[1] == 1.0   # exactly, not 3e-18 off
     lo, hi = wilson_interval(2.5, 10)      # fractional: the score with half successes
     assert lo < 0.25 < hi
     with pytest.raises(ValueError, match="successes <= n"):
