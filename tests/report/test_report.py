@@ -297,3 +297,16 @@ def test_a_job_dir_with_only_hydra_config_is_listed_as_never_started(tmp_path):
     assert any("never started" in i.why for i in run.issues)
     (run.path / "checkpoints").mkdir()   # a killed training run is unfinished, not unstarted
     assert run.state == "unfinished"
+
+
+def test_table_headers_drop_the_words_every_task_name_shares():
+    from uvt.report.layout import short_names
+
+    libero = ["pick_up_the_black_bowl_on_the_stove_and_place_it_on_the_plate",
+              "pick_up_the_black_bowl_next_to_the_ramekin_and_place_it_on_the_plate"]
+    assert short_names(libero) == {libero[0]: "…on the stove…", libero[1]: "…next to the ramekin…"}
+    assert short_names(["Lift", "Stack", "Door"]) == {"Lift": "Lift", "Stack": "Stack", "Door": "Door"}
+    assert short_names(["TwoArmLift", "TwoArmLift"]) == {"TwoArmLift": "TwoArmLift"}
+    # every name keeps at least one word of its own
+    assert short_names(["put_bowl", "put_bowl_on_plate"]) == {"put_bowl": "…bowl",
+                                                             "put_bowl_on_plate": "…bowl on plate"}

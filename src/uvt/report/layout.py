@@ -48,18 +48,40 @@ def wide(summary: pd.DataFrame, perturbation: str, suite: str, columns: Sequence
     return [(m, sorted({sd for c in cs.values() for sd in c.seeds}, key=seed_key), cs) for m, cs in cells.items()]
 
 
-def column_name(p, t, s, n_tasks: int) -> str:
+def short_names(tasks: Sequence[str]) -> dict[str, str]:
+    """Task names without the words they all share at the start and at the end, when what is left
+    still tells them apart (LIBERO's ``pick_up_the_black_bowl_<where>_and_place_it_on_the_plate`` ->
+    ``…<where>…``); names with nothing in common are kept as they are."""
+    words = {t: t.split("_") for t in dict.fromkeys(tasks)}
+    if len(words) < 2:
+        return {t: t for t in words}
+    ws = list(words.values())
+    pre = 0
+    while all(len(w) > pre + 1 for w in ws) and len({w[pre] for w in ws}) == 1:
+        pre += 1
+    suf = 0
+    while all(len(w) > pre + suf + 1 for w in ws) and len({w[-1 - suf] for w in ws}) == 1:
+        suf += 1
+    if pre == suf == 0:
+        return {t: t for t in words}
+    short = {t: ("…" if pre else "") + " ".join(w[pre:len(w) - suf]) + ("…" if suf else "") for t, w in words.items()}
+    return short if len(set(short.values())) == len(short) else {t: t for t in words}
+
+
+def column_name(p, t, s, n_tasks: int, names: dict[str, str] | None = None) -> str:
     if p is not None:
         return f"{p} @ {s}"
-    return f"{'suite' if t == SUITE_ROW else t} @ {s}" if n_tasks > 1 else f"@ {s} steps"
+    t = "suite" if t == SUITE_ROW else (names or {}).get(t, t)
+    return f"{t} @ {s}" if n_tasks > 1 else f"@ {s} steps"
 
 
 def table_markdown(rows: list[tuple], labels: dict, extras: list[str], columns: Sequence[tuple],
                    label_cols: Sequence[str] = CORE) -> tuple[list[str], list[list[str]], list[bool]]:
     """(header, body, right-aligned) of a paper-layout table, for :func:`markdown`."""
     n_tasks = len({t for _p, t, _s in columns})
+    names = short_names([t for _p, t, _s in columns if t != SUITE_ROW])   # the CSV keeps the full names
     header = [HEADERS.get(k, k) for k in label_cols] + list(extras) + ["seeds"] + \
-        [column_name(p, t, s, n_tasks) for p, t, s in columns]
+        [column_name(p, t, s, n_tasks, names) for p, t, s in columns]
     body = [[labels[m][k] for k in label_cols] + [labels[m].get(e, NO_LAM) for e in extras]
             + [" ".join(map(str, seeds))] + [cell_text(cs.get(c), len(seeds)) for c in columns]
             for m, seeds, cs in rows]
