@@ -13,9 +13,12 @@ files_dir: results
 records: {dir: docs/results/runs, outputs: outputs}
 text: >-
   What the paper's experiments look like at the scale this 2-core CPU affords: tiny models of the real
-  architectures (uvt.policy.backbones) trained on scripted robosuite demonstrations (docs/sim.md), the
-  benchmark scale of conf/benchmark/default.yaml. These are not LIBERO numbers and not pretrained VLAs;
-  they answer the paper's questions (does u_t help, which LAM, which loss) on the data we can make.
+  architectures (uvt.policy.backbones), trained from scratch on scripted demonstrations. The LIBERO
+  sections run on LIBERO's own libero_spatial scenes with its evaluation protocol (lite render,
+  conf/benchmark/libero.yaml); the other sections on our robosuite tasks (docs/sim.md) at the scale of
+  conf/benchmark/default.yaml. None of them are pretrained VLAs or comparable with published LIBERO
+  numbers; they answer the paper's questions (does u_t help, which LAM, which loss) on the data we can
+  make, and the claims table says which of them they resolve.
   Each sweep is resumable: the same command continues it, and this page can be regenerated at any
   point (unfinished sweeps show what they have and list what is missing).
 
