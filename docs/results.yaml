@@ -159,7 +159,10 @@ sections:
       per task (100 episodes per evaluation, init states 0-9). These are lite-render, from-scratch,
       CPU-scale numbers, not comparable with published LIBERO results. The baseline sits near the
       floor at both budgets (see the calibration below), so this section answers whether UVT lifts the
-      policy off the floor sooner, not the paper's 78.8-vs-95.0 regime.
+      policy off the floor sooner, not the paper's 78.8-vs-95.0 regime. The four jobs ran side by side
+      on the 2-core machine (one thread each); a few evaluation workers were killed by the kernel's
+      out-of-memory killer while tests ran beside them, and their episodes count as failures (reason
+      worker_crash in each run's eval/results_<step>_episodes.csv), on both sides.
 
   - id: libero_calibration
     kind: report

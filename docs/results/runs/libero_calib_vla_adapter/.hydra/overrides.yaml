@@ -1,0 +1,8 @@
+- +experiment=vla_adapter
+- data=libero_spatial
+- benchmark=libero
+- run_name=libero_calib_vla_adapter
+- policy.max_steps=6000
+- eval.every_steps=[1000,2000,4000]
+- num_threads=1
+- eval.workers=1

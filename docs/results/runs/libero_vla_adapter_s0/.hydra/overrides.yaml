@@ -1,0 +1,10 @@
+- +experiment=vla_adapter
+- data=libero_spatial
+- benchmark=libero
+- run_name=libero_vla_adapter_s0
+- seed=0
+- policy.max_steps=4000
+- eval.every_steps=[2000]
+- benchmark.early_steps=1000
+- num_threads=1
+- eval.workers=1
