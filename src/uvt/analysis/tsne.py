@@ -120,12 +120,12 @@ def compare_spaces(u: np.ndarray, a_flat: np.ndarray, labels: Mapping[str, np.nd
         if np.shape(v) != (u.shape[0],):
             raise ValueError(f"compare_spaces: labels[{name!r}] has shape {np.shape(v)}, expected ({u.shape[0]},)")
     groups_all = np.asarray(labels[group_key]) if group_key and group_key in labels else None
-    # a label with one class (the suite of a one-suite run) cannot be scored: it is left out
-    scored = {name: np.asarray(v) for name, v in labels.items()
-              if name != group_key and len(np.unique(np.asarray(v))) > 1}
+    scored = {name: np.asarray(v) for name, v in labels.items() if name != group_key}
     if not scored:
-        raise ValueError(f"compare_spaces: no label with two or more classes to score (got {list(labels)}; "
-                         f"{group_key!r} is the group key)")
+        raise ValueError(f"compare_spaces: no label to score (got {list(labels)}; {group_key!r} is the group key)")
+    # a label with one class (the suite of a one-suite run) says nothing: left out while another remains
+    several = {name: v for name, v in scored.items() if len(np.unique(v)) > 1}
+    scored = several or scored
     idx = subsample(scored, max_points, seed)
     groups = groups_all[idx] if groups_all is not None else None
     picked = {name: v[idx] for name, v in scored.items()}
