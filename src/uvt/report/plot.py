@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from uvt.eval.metrics import SUITE_ROW
@@ -38,9 +37,7 @@ def plot_success(path: Path, summary: pd.DataFrame, labels: dict, perturbation: 
                 name = f"{labels[m]['lam']} / {name}" if labels[m]["lam"] != NO_LAM else name
                 (line,) = ax.plot(x, y, marker="o", label=name)
                 ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
-                # clipped: a Wilson bound at 0 % or 100 % lands a rounding error past the mean
-                yerr = [np.clip(y - lo, 0, None), np.clip(hi - y, 0, None)]
-                ax.errorbar(x, y, yerr=yerr, fmt="none", ecolor=line.get_color(), capsize=3, linewidth=1)
+                ax.errorbar(x, y, yerr=[y - lo, hi - y], fmt="none", ecolor=line.get_color(), capsize=3, linewidth=1)
                 one = pts["ci"] == CI_WILSON
                 if one.any():
                     ax.plot(x[one], y[one], linestyle="none", marker="o", markerfacecolor="white",
