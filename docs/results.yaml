@@ -43,6 +43,12 @@ claims:
     section: libero_analysis
     measure: clustering
     label: task
+  - claim: actions decoded from û_t are smoother than the action-target policy's (LIBERO-Spatial scenes)
+    paper: "decoded actions are temporally smoother than direct action regression (Sec. IV-D and IV-F, smoothness figure; no number)"
+    section: libero_analysis
+    measure: smoothness
+    method: uvt
+    baseline: action
   - claim: UVT beats the action baseline at the early budget (robosuite tasks)
     paper: "95.0 vs 78.8 (+16.2) on LIBERO-Spatial at 10k steps (Table I, Sec. IV-B; Table III)"
     section: target_ablation
@@ -87,7 +93,7 @@ claims:
     section: analysis
     measure: clustering
     label: task
-  - claim: actions decoded from û_t are smoother than the action-target policy's
+  - claim: actions decoded from û_t are smoother than the action-target policy's (robosuite tasks)
     paper: "decoded actions are temporally smoother than direct action regression (Sec. IV-D and IV-F, smoothness figure; no number)"
     section: analysis
     measure: smoothness
@@ -101,12 +107,18 @@ claims:
     budget: early
 
 # Power before compute (uvt.report.power): the seed-to-seed and trial-to-trial variances measured on a
-# section's runs at a budget, and the seeds x trials per task that resolve `difference` with `power`.
+# section's runs at a budget, and the seeds x trials per task that resolve `difference` with `power`;
+# one entry per section measured (LIBERO's main claim first).
 power:
-  section: target_ablation
-  budget: early
-  difference: 0.15
-  power: 0.8
+  - section: libero_spatial
+    budget: early
+    difference: 0.15
+    power: 0.8
+    seeds: [2, 3, 4, 6, 8, 10]
+  - section: target_ablation
+    budget: early
+    difference: 0.15
+    power: 0.8
 
 sections:
   - id: default_run
@@ -162,7 +174,10 @@ sections:
       policy off the floor sooner, not the paper's 78.8-vs-95.0 regime. The four jobs ran side by side
       on the 2-core machine (one thread each); a few evaluation workers were killed by the kernel's
       out-of-memory killer while tests ran beside them, and their episodes count as failures (reason
-      worker_crash in each run's eval/results_<step>_episodes.csv), on both sides.
+      worker_crash in each run's eval/results_<step>_episodes.csv), on both sides. The power calculation
+      in Statistics measures its variances on these runs: near the floor an episode varies less than it
+      would at 20-80 % success (at most 0.25), so its design holds for this regime only,
+      and its seed-to-seed variance rests on two seeds a method.
 
   - id: libero_calibration
     kind: report
@@ -187,19 +202,30 @@ sections:
 
   - id: libero_analysis
     kind: analysis
-    title: "Analysis of u_t on LIBERO-Spatial: t-SNE"
+    title: "Analysis of u_t on LIBERO-Spatial: t-SNE and smoothness"
     runs:
       - {name: libero-uvt-upstream, dir: outputs/libero_cache_univla, do: [tsne]}
+      - {name: uvt-seed0, dir: outputs/libero_uvt_vla_adapter, do: [smoothness], group: uvt}
+      - {name: action-seed0, dir: outputs/libero_vla_adapter_s0, do: [smoothness], group: action}
+      - {name: uvt-seed1, dir: outputs/libero_uvt_vla_adapter_s1, do: [smoothness], group: uvt, figure: false}
+      - {name: action-seed1, dir: outputs/libero_vla_adapter_s1, do: [smoothness], group: action, figure: false}
+    smoothness_compare: {baseline: action, against: [uvt]}
     commands:
       - >-
         python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero run_until=targets
         run_name=libero_cache_univla num_threads=1
       - python -m uvt.analysis.tsne run_dir=outputs/libero_cache_univla
+      - >-
+        for r in libero_uvt_vla_adapter libero_uvt_vla_adapter_s1 libero_vla_adapter_s0 libero_vla_adapter_s1;
+        do python -m uvt.analysis.smoothness run_dir=outputs/$r demos=30; done
     text: >-
       The t-SNE of §IV-F on LIBERO's scenes: u_t of the LIBERO MVAE (the one the UVT runs above share)
       against the raw action chunk a_t of the same 2000 samples, coloured by task (one suite here, so no
       suite panel). k-NN accuracy is computed in the original spaces with the folds grouped by
-      demonstration (docs/analysis.md).
+      demonstration (docs/analysis.md). Smoothness compares the actions the four policies of the
+      LIBERO-Spatial section (final checkpoints, 4000 steps) execute open-loop on all 30 held-out
+      demonstrations (3 per task) with the demonstrations' own (the scripted experts'
+      actions are far rougher than either policy's).
 
   - id: calibration
     kind: report

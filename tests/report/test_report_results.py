@@ -146,6 +146,21 @@ def test_power_section_is_computed_from_the_runs(repo):
     assert "Measured design (2 seeds × 10 trials per task)" in st and "Cheapest design reaching 80 % power" in st
 
 
+def test_power_may_be_a_list_one_calculation_per_entry(repo):
+    root, _, _ = repo
+    spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())
+    spec["power"] = [{"section": "abl", "budget": "early", "difference": 0.15},
+                     {"section": "abl", "budget": "late", "difference": 0.30},
+                     {"section": "later", "difference": 0.15}]
+    (root / "docs" / "two_powers.yaml").write_text(yaml.safe_dump(spec))
+    text = build_results("docs/two_powers.yaml", out=root / "two_powers.md", root=root).read_text()
+    st = text.split("## Statistics")[1].split("## Default run")[0]
+    assert st.count("### How many seeds and episodes") == 1
+    assert st.count("Measured on [Ablation]") == 2
+    assert "difference d of 15 points higher" in st and "difference d of 30 points higher" in st
+    assert "Not computed: [Later sweep](#later-sweep) has no evaluation yet." in st
+
+
 def test_report_section_tables_times_and_verdicts(repo):
     root, _, text = repo
     sec = text.split("## Ablation")[1].split("## Later sweep")[0]
@@ -242,6 +257,7 @@ UVT_VS_ACTION = {"claim": "c", "paper": "p", "section": "x", "method": {"target"
      r"claims\[0\]: missing key 'method'"),
     ({"sections": [SECTION], "claims": [{**UVT_VS_ACTION, "budget": "soon"}]}, "budget 'soon'"),
     ({"sections": [SECTION], "power": {"section": "x", "difference": 15}}, r"fractions in \(0, 1\)"),
+    ({"sections": [SECTION], "power": [{"section": "x", "difference": 0.1}, 0.15]}, r"power\[1\]: expected a mapping"),
 ])
 def test_bad_spec_is_a_clear_error(tmp_path, bad, match):
     p = tmp_path / "results.yaml"

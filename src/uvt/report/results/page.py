@@ -17,7 +17,7 @@ import uvt.report.power as P
 from uvt.core.fileio import write_text_atomic
 from uvt.core.machine import describe, machine_info
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
-from uvt.report.layout import markdown
+from uvt.report.layout import markdown, short_names
 from uvt.report.results.analysis import analysis_section, render_analysis
 from uvt.report.results.claims import claims_table
 from uvt.report.results.sections import (
@@ -30,7 +30,7 @@ from uvt.report.results.sections import (
     report_section,
     text,
 )
-from uvt.report.results.spec import load_spec
+from uvt.report.results.spec import load_spec, power_entries
 from uvt.report.results.times import hms, job_intervals, job_statuses, machine_time, machine_time_line, untimed_done
 from uvt.report.runs import ReportError
 from uvt.report.stats import LEVEL, N_BOOT
@@ -66,12 +66,13 @@ def power_section(pw: dict, s: ReportSection, title: str, page: Page) -> list[st
     cost, d, target = P.measure_cost(s.report), float(pw["difference"]), float(pw.get("power", 0.8))
     table = P.design(comp, d, pw.get("seeds", P.SEEDS), pw.get("trials_per_task", P.TRIALS), LEVEL, cost)
     sd = lambda v: f"{100 * v ** 0.5:.1f}"  # noqa: E731
+    short = short_names(list(comp.per_task["task"]))
     out += [f"Measured on {page.link(title)} ({cell_name(pert, task, comp.step)}: {comp.conditions} methods, "
             f"{comp.seeds} seeds, {comp.trials} trials per task and seed), each method's own mean removed; the "
             "model and the estimators are in uvt/report/power.py:", "",
             markdown(["task", "share of episodes", "seed-to-seed variance sb_t (sd, points)",
                       "episode variance sw_t (sd, points)"],
-                     [[r.task, f"{r.share:.2f}", f"{r.between:.4f} ({sd(r.between)})",
+                     [[short[r.task], f"{r.share:.2f}", f"{r.between:.4f} ({sd(r.between)})",
                        f"{r.within:.4f} ({sd(r.within)})"]
                       for r in comp.per_task.itertuples()], [False, True, True, True]),
             f"Pooled over the tasks: **σ²_seed = {comp.seed:.4f}** (sd {sd(comp.seed)} points of a seed's success from "
@@ -100,8 +101,7 @@ def power_section(pw: dict, s: ReportSection, title: str, page: Page) -> list[st
         line += (f", about {hms(best.cost_s)} of machine time per method (measured on {cost.jobs} timed jobs: "
                  f"{cost.train_s:.0f} s of training per seed, {cost.episode_s:.1f} s per episode, {cost.budgets} "
                  "evaluated budgets per run)." if cost else " (no timed job to cost it: fewest seeds, then episodes).")
-    return out + [line, "", "`uvt.report.power.design(uvt.report.power.measure([dirs]), difference=0.15)` sizes a "
-                  "sweep from other runs.", ""]
+    return out + [line, ""]
 
 
 def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str | os.PathLike | None = None,
@@ -140,9 +140,12 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
                  "episodes per seed of each side, and the section it comes from.", "",
                  claims_table(spec["claims"], built, titles, page, spec_path)]
     head += [machine_time_line(machine_time(others), untimed_done(statuses)), "", "## Statistics", "", RULE, ""]
-    if spec.get("power"):
-        pw = spec["power"]
-        head += power_section(pw, built[pw["section"]], titles[pw["section"]], page)
+    for i, pw in enumerate(power_entries(spec)):
+        lines = power_section(pw, built[pw["section"]], titles[pw["section"]], page)
+        head += lines if i == 0 else lines[2:]      # one heading over all the calculations
+    if power_entries(spec):
+        head += ["`uvt.report.power.design(uvt.report.power.measure([dirs]), difference=0.15)` sizes a sweep from "
+                 "other runs.", ""]
     page.path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(page.path, "\n".join(head + body).rstrip() + "\n")
     return page.path

@@ -65,9 +65,10 @@ def load_spec(path: str | os.PathLike) -> dict:
             _budget(where, c.get("budget", "early"))
         elif c.get("measure") not in MEASURES:
             raise ReportError(f"{where}: an analysis claim needs 'measure': {' or '.join(MEASURES)}")
-    pw = spec.get("power")
-    if pw is not None:
-        where = f"{path}: power"
+    for i, pw in enumerate(power_entries(spec)):
+        where = f"{path}: power[{i}]"
+        if not isinstance(pw, dict):
+            raise ReportError(f"{where}: expected a mapping (section, difference, ...), got {pw!r}")
         _need(where, pw, "section", "difference")
         if kinds.get(pw["section"]) != "report":
             raise ReportError(f"{where}: section {pw['section']!r} is not a report section of the spec")
@@ -75,3 +76,9 @@ def load_spec(path: str | os.PathLike) -> dict:
         if not 0 < float(pw["difference"]) < 1 or not 0 < float(pw.get("power", 0.8)) < 1:
             raise ReportError(f"{where}: difference and power are fractions in (0, 1) (0.15 = 15 points)")
     return spec
+
+
+def power_entries(spec: dict) -> list[dict]:
+    """The spec's power calculations: ``power:`` is one mapping or a list of them (one per section)."""
+    pw = spec.get("power")
+    return [] if pw is None else list(pw) if isinstance(pw, list) else [pw]
