@@ -38,6 +38,24 @@ claims:
     method: {target: uvt}
     baseline: {target: action}
     budget: late
+  - claim: UVT beats the two-head (UniVLA LAM) variant at the early budget (LIBERO-Spatial scenes)
+    paper: "95.0 vs 86.4 (+8.6) on LIBERO-Spatial at 10k steps (Table III)"
+    section: libero_spatial
+    method: {target: uvt}
+    baseline: {target: two_head, lam: univla_like}
+    budget: early
+  - claim: UVT beats the two-head (Villa-X LAM) variant at the early budget (LIBERO-Spatial scenes)
+    paper: "95.0 vs 83.2 (+11.8) on LIBERO-Spatial at 10k steps (Table III)"
+    section: libero_spatial
+    method: {target: uvt}
+    baseline: {target: two_head, lam: villax_like}
+    budget: early
+  - claim: the paper's loss (L2 on u_t, decode weight 0.5) vs the release's (L1, 1.0), early budget (LIBERO-Spatial scenes)
+    paper: "the paper trains with L2 + 0.5 L1 decode (Sec. IV-A, Training Protocol); no number for the release's loss"
+    section: libero_loss
+    method: {target.align_loss: l1}
+    baseline: {target.align_loss: "null"}
+    budget: early
   - claim: u_t groups samples by task more than the action chunk a_t does (LIBERO-Spatial scenes)
     paper: "t-SNE: u_t groups the LIBERO suites, a_t is heavily intermixed (Sec. IV-F, t-SNE figure; no number)"
     section: libero_analysis
@@ -61,13 +79,13 @@ claims:
     method: {target: uvt}
     baseline: {target: action}
     budget: late
-  - claim: UVT beats the two-head (UniVLA LAM) variant at the early budget
+  - claim: UVT beats the two-head (UniVLA LAM) variant at the early budget (robosuite tasks)
     paper: "95.0 vs 86.4 (+8.6) on LIBERO-Spatial at 10k steps (Table III)"
     section: target_ablation
     method: {target: uvt}
     baseline: {target: two_head, lam: univla_like}
     budget: early
-  - claim: UVT beats the two-head (Villa-X LAM) variant at the early budget
+  - claim: UVT beats the two-head (Villa-X LAM) variant at the early budget (robosuite tasks)
     paper: "95.0 vs 83.2 (+11.8) on LIBERO-Spatial at 10k steps (Table III)"
     section: target_ablation
     method: {target: uvt}
@@ -99,7 +117,7 @@ claims:
     measure: smoothness
     method: uvt
     baseline: action
-  - claim: the paper's loss (L2 on u_t, decode weight 0.5) vs the release's (L1, 1.0), early budget
+  - claim: the paper's loss (L2 on u_t, decode weight 0.5) vs the release's (L1, 1.0), early budget (robosuite tasks)
     paper: "the paper trains with L2 + 0.5 L1 decode (Sec. IV-A, Training Protocol); no number for the release's loss"
     section: uvt_loss
     method: {variant: uvt_l1_release}
@@ -141,13 +159,14 @@ sections:
 
   - id: libero_spatial
     kind: report
-    title: "LIBERO-Spatial scenes: action vs UVT, regression head (the main claim)"
+    title: "LIBERO-Spatial scenes: action, two-head and UVT, regression head (the main claim, Table III)"
     dirs: [outputs/libero_vla_adapter_s0, outputs/libero_vla_adapter_s1, outputs/libero_uvt_vla_adapter,
-           outputs/libero_uvt_vla_adapter_s1]
-    tables: [I]
+           outputs/libero_uvt_vla_adapter_s1, outputs/libero_two_head_univla_vla_adapter,
+           outputs/libero_two_head_villax_vla_adapter]
+    tables: [III, I]
     compare:
       baseline: {target: action}
-      against: [{target: uvt}]
+      against: [{target: uvt}, {target: two_head}]
     commands:
       - >-
         for s in 0 1; do python train.py +experiment=vla_adapter data=libero_spatial benchmark=libero
@@ -160,6 +179,14 @@ sections:
       - >-
         python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero
         run_name=libero_uvt_vla_adapter_s1 seed=1 policy.max_steps=4000 'eval.every_steps=[2000]'
+        benchmark.early_steps=1000 num_threads=1 eval.workers=1
+      - >-
+        python train.py +experiment=two_head_vla_adapter data=libero_spatial benchmark=libero
+        run_name=libero_two_head_univla_vla_adapter seed=0 policy.max_steps=4000 'eval.every_steps=[2000]'
+        benchmark.early_steps=1000 num_threads=1 eval.workers=1
+      - >-
+        python train.py +experiment=two_head_vla_adapter lam=villax_like data=libero_spatial benchmark=libero
+        run_name=libero_two_head_villax_vla_adapter seed=0 policy.max_steps=4000 'eval.every_steps=[2000]'
         benchmark.early_steps=1000 num_threads=1 eval.workers=1
     text: >-
       The paper's main claim on LIBERO's own scenes (libero_spatial: ten pick-and-place tasks, LIBERO's
@@ -178,6 +205,26 @@ sections:
       in Statistics measures its variances on these runs: near the floor an episode varies less than it
       would at 20-80 % success (at most 0.25), so its design holds for this regime only,
       and its seed-to-seed variance rests on two seeds a method.
+
+  - id: libero_loss
+    kind: report
+    title: "LIBERO-Spatial scenes: the paper's loss vs the release's"
+    dirs: [outputs/libero_uvt_vla_adapter, outputs/libero_uvt_vla_adapter_s1,
+           outputs/libero_uvt_l1_release_vla_adapter]
+    tables: [III]
+    commands:
+      - >-
+        python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero
+        run_name=libero_uvt_l1_release_vla_adapter seed=0 target.align_loss=l1 target.decode_weight=1.0
+        policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
+    compare:
+      baseline: {target.align_loss: "null"}
+      against: [{target.align_loss: l1}]
+    text: >-
+      The UVT policy of the section above trained with the authors' release's loss (L1 between û_t and
+      u_t, decode weight 1.0: target.align_loss=l1 target.decode_weight=1.0) against the paper's (L2,
+      γ = 0.5; target.align_loss=null is the regression head's default, L2), on the same demos, LAM,
+      MVAE and schedule. Only the release's loss is run here; its baseline is the two UVT seeds above.
 
   - id: libero_calibration
     kind: report

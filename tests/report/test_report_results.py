@@ -266,6 +266,18 @@ def test_bad_spec_is_a_clear_error(tmp_path, bad, match):
         load_spec(p)
 
 
+def test_a_claim_whose_method_has_not_run_says_so(repo):
+    root, _, _ = repo
+    spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())
+    spec["claims"] = [{"claim": "UVT beats two-head", "paper": "p", "section": "abl", "method": {"target": "uvt"},
+                       "baseline": {"target": "two_head", "lam": "villax_like"}}]
+    (root / "docs" / "planned.yaml").write_text(yaml.safe_dump(spec))
+    text = build_results("docs/planned.yaml", out=root / "planned.md", root=root).read_text()
+    row = next(r for r in md_rows(text.split("## Claims")[1].split("## Statistics")[0]) if r[0] == "UVT beats two-head")
+    assert row[2].startswith("not run yet (no run of the section is the baseline ") and row[3:5] == ["—", "—"]
+    assert "target=two_head" in row[2] and "lam=villax_like" in row[2]
+
+
 def test_a_claim_must_name_one_method(repo):
     root, _, _ = repo
     spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())

@@ -23,8 +23,15 @@ from uvt.report.stats import HIGHER, LOWER, UNRESOLVED, seed_difference
 HEADER = ["claim", "paper", "ours: Δ [95 % CI]", "verdict", "seeds × episodes", "section"]
 
 
-def _one(labels: dict, want: dict, what: str, where: str) -> str:
+def show_filter(want: dict) -> str:
+    return ", ".join(f"{k}={v}" for k, v in want.items())
+
+
+def _one(labels: dict, want: dict, what: str, where: str) -> str | None:
+    """The one method of the section that ``want`` names; None when none has run yet (the row says so)."""
     found = match_methods(labels, want)
+    if not found:
+        return None
     if len(found) != 1:
         raise ReportError(f"{where}: {what} {want} matches {len(found)} methods of the section ({', '.join(labels)}); "
                           "name it more precisely")
@@ -36,6 +43,9 @@ def _report_claim(c: dict, s: ReportSection, where: str) -> list[str]:
     if rep is None or rep.summary.empty:
         return ["not run yet", "—", "—"]
     m, b = _one(rep.labels, c["method"], "method", where), _one(rep.labels, c["baseline"], "baseline", where)
+    if m is None or b is None:
+        side, want = ("method", c["method"]) if m is None else ("baseline", c["baseline"])
+        return [f"not run yet (no run of the section is the {side} {show_filter(want)})", "—", "—"]
     suites = list(rep.layout)
     suite = c.get("suite") or (suites[0] if len(suites) == 1 else None)
     if suite not in rep.layout:
