@@ -164,6 +164,7 @@ sections:
            outputs/libero_uvt_vla_adapter_s1, outputs/libero_two_head_univla_vla_adapter,
            outputs/libero_two_head_villax_vla_adapter]
     tables: [III, I]
+    outcomes: true
     compare:
       baseline: {target: action}
       against: [{target: uvt}, {target: two_head}]
@@ -217,6 +218,7 @@ sections:
         python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero
         run_name=libero_uvt_l1_release_vla_adapter seed=0 target.align_loss=l1 target.decode_weight=1.0
         policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
+    outcomes: true
     compare:
       baseline: {target.align_loss: "null"}
       against: [{target.align_loss: l1}]

@@ -193,6 +193,32 @@ def test_csvs_are_tidy_and_complete(sweep):
     assert runs["data.tasks=[Lift,Stack],eval.every_steps=[4],seed=2,target=action"]["state"] == "failed"
 
 
+def test_how_episodes_end_pools_the_seeds_reasons(sweep):
+    root, rep = sweep
+    # the fake episodes end in success (full) or timeout (the rest, half successes included)
+    full = sum(COUNTS[("action", s, 4)][t][1] for s in (0, 1) for t in ("Lift", "Stack"))
+    n = sum(COUNTS[("action", s, 4)][t][0] for s in (0, 1) for t in ("Lift", "Stack"))
+    with rep.files["outcomes"].open() as f:
+        rows = [r for r in csv.DictReader(f) if (r["method"], r["step"]) == ("action / flow_matching", "4")]
+    got = {r["reason"]: (int(r["count"]), float(r["share"])) for r in rows}
+    assert got == {"success": (full, pytest.approx(full / n)), "timeout": (n - full, pytest.approx(1 - full / n))}
+    assert {(r["seeds"], r["episodes"]) for r in rows} == {("2", str(n))}
+    text = rep.files["report"].read_text()
+    table = md_rows(text.split("## How episodes end")[1].split("## ")[0])
+    assert table[0][:6] == ["method", "step", "seeds", "episodes", "success %", "timeout %"]
+    assert ["action / flow_matching", "4", "2", str(n), f"{100 * full / n:.1f}", f"{100 - 100 * full / n:.1f}"] \
+        in table
+
+
+def test_reasons_cell_round_trips_and_bad_cells_are_named():
+    from uvt.eval.metrics import format_reasons, parse_reasons
+
+    assert parse_reasons(format_reasons({"timeout": 7, "success": 3})) == {"success": 3, "timeout": 7}
+    assert parse_reasons("") == {} and parse_reasons(None) == {}
+    with pytest.raises(ValueError, match="'timeout7' is not <reason>:<count>"):
+        parse_reasons("success:3 timeout7")
+
+
 def test_plot_is_a_png(sweep):
     _, rep = sweep
     png = rep.files["plot"]

@@ -31,6 +31,22 @@ FAILURE_REASONS = tuple(r for r in REASONS if r != "success")
 NO_PERTURBATION = "none"
 
 
+def format_reasons(reasons: dict[str, int]) -> str:
+    """The ``reasons`` cell of a results table: ``success:3 timeout:7``."""
+    return " ".join(f"{k}:{v}" for k, v in sorted(reasons.items()))
+
+
+def parse_reasons(cell: str | None) -> dict[str, int]:
+    """The inverse of :func:`format_reasons`; an empty or missing cell (older tables) is ``{}``."""
+    out: dict[str, int] = {}
+    for item in (cell or "").split():
+        name, sep, count = item.rpartition(":")
+        if not sep or not name or not count.isdigit():
+            raise ValueError(f"reasons cell {cell!r}: {item!r} is not <reason>:<count>")
+        out[name] = out.get(name, 0) + int(count)
+    return out
+
+
 def wilson_interval(successes: float, n: int, z: float = Z95) -> tuple[float, float]:
     """Wilson score interval for ``successes`` out of ``n`` (``successes`` may be fractional: see the
     module docstring). ``n == 0`` gives the uninformative (0, 1)."""
@@ -157,7 +173,7 @@ class EvalResults:
                     rows.append({"perturbation": pert, "suite": suite, "task": task, "trials": st.trials,
                                  "full": st.full, "half": st.half, "success": st.success, "ci_low": st.ci_low,
                                  "ci_high": st.ci_high, "mean_steps": st.mean_steps,
-                                 "reasons": " ".join(f"{k}:{v}" for k, v in sorted(st.reasons.items()))})
+                                 "reasons": format_reasons(st.reasons)})
         return rows
 
     def perturbation_table(self) -> list[dict]:

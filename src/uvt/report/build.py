@@ -14,6 +14,7 @@ import uvt.report.layout as L
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 from uvt.report.discover import discover, missing_grid_points
 from uvt.report.methods import CORE, assign_methods, method_sort_key
+from uvt.report.outcomes import outcome_table, outcomes
 from uvt.report.runs import DEFAULT_IGNORE, Issue, ReportError, Run, load_run
 from uvt.report.table import PERTURBED_ALL, run_rows, summarize
 
@@ -94,6 +95,15 @@ class Report:
                     out.append(Table(kind, s, p or "", cols, rows,
                                      *L.table_markdown(rows, self.labels, self.extras, cols, label_cols)))
         return out
+
+    @cached_property
+    def outcomes(self) -> pd.DataFrame:
+        """How the episodes end, per method x suite x step (``uvt.report.outcomes``)."""
+        return outcomes(self.used, self.methods)
+
+    def outcome_tables(self) -> list[tuple[str, tuple]]:
+        """(suite, (header, body, right)) per suite with reasons recorded."""
+        return [(s, outcome_table(self.outcomes, s)) for s in dict.fromkeys(self.outcomes["suite"])]
 
     def rel(self, p) -> str:
         return relpath(p, self.root)

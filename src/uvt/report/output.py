@@ -62,6 +62,7 @@ def _write_csvs(rep: Report) -> None:
     _csv(rep, "success_summary", summ)
     _csv(rep, "missing", [{"where": rep.rel(i.where), "kind": i.kind, "why": i.why} for i in rep.issues],
          ["where", "kind", "why"])
+    _csv(rep, "outcomes", rep.outcomes)
     for kind in ("III", "I"):
         _csv(rep, f"table_{kind}", [r for t in rep.tables(kind)
                                     for r in L.table_csv(t.rows, rep.labels, rep.extras, t.columns, kind, t.suite,
@@ -74,6 +75,7 @@ FILES = {"success_by_run": "tidy: one row per run × step × perturbation × sui
          "table_III": "Table III layout, wide", "table_I": "Table I layout (and its perturbed block), wide",
          "runs": "every run dir: state, method, seed, expected and evaluated steps, issues",
          "missing": "the Missing / unfinished list", "plot": "success vs step",
+         "outcomes": "how episodes end: per method × suite × step, each reason's count and share (unperturbed)",
          "plot_perturbed": "success vs step, perturbations pooled"}
 
 
@@ -113,6 +115,10 @@ def report_markdown(rep: Report) -> str:
         out += ["## Results", "", "No evaluation results yet (no `eval/results_<step>.csv` in any run); see "
                 "Missing / unfinished below.", ""]
     out += _tables(rep)
+    for suite, (header, body, right) in rep.outcome_tables():
+        out += [f"## How episodes end — suite `{suite}`", "", "Share of the unperturbed episodes of each method "
+                "and step (seeds pooled) by how they ended (the `reasons` of eval/results_<step>.csv):", "",
+                markdown(header, body, right)]
     if rep.files.get("plot") or rep.files.get("plot_perturbed"):
         out += ["## Success vs training step", ""]
         if "plot" in rep.files:

@@ -17,6 +17,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from uvt.core.config import RESULT_NEUTRAL_KEYS
 from uvt.core.runfiles import METRICS_FILE, STATUS_FILE
+from uvt.eval.metrics import parse_reasons
 
 RESULTS_RE = re.compile(r"^results_(\d+)\.csv$")
 RESULTS_COLUMNS = ("perturbation", "suite", "task", "trials", "full", "half")
@@ -188,8 +189,12 @@ def read_results_csv(path: Path) -> list[dict]:
                 raise ValueError(f"line {i}: trials/full/half are not integers ({e})") from None
             if trials <= 0 or full < 0 or half < 0 or full + half > trials:
                 raise ValueError(f"line {i}: impossible counts trials={trials} full={full} half={half}")
+            try:
+                reasons = parse_reasons(r.get("reasons"))
+            except ValueError as e:
+                raise ValueError(f"line {i}: {e}") from None
             rows.append({"perturbation": r["perturbation"], "suite": r["suite"], "task": r["task"],
-                         "trials": trials, "full": full, "half": half})
+                         "trials": trials, "full": full, "half": half, "reasons": reasons})
     if not rows:
         raise ValueError("no rows (empty table: written while being read, or an interrupted write)")
     return rows

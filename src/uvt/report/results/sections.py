@@ -163,6 +163,10 @@ def render_report(s: ReportSection, page: Page) -> list[str]:
         if key in rep.files:
             out += [f"![{caption}]({page.rel(rep.files[key])})", ""]
     out += render_comparisons(s.comparisons)
+    if sec.get("outcomes"):
+        for suite, (header, body, right) in rep.outcome_tables():
+            out += [f"How the episodes end (`{suite}`, unperturbed, seeds pooled), % of each method's episodes:", "",
+                    markdown(header, body, right)]
     n = len(rep.issues)
     out += [f"[^{sec['id']}]: Read {len(rep.runs)} run(s), {sum(r.state == 'done' for r in rep.runs)} finished; "
             f"full report: [{page.rel(rep.files['report'])}]({page.rel(rep.files['report'])}) (tables as CSV next to "
