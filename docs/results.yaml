@@ -162,12 +162,13 @@ sections:
     title: "LIBERO-Spatial scenes: action, two-head and UVT, regression head (the main claim, Table III)"
     dirs: [outputs/libero_vla_adapter_s0, outputs/libero_vla_adapter_s1, outputs/libero_uvt_vla_adapter,
            outputs/libero_uvt_vla_adapter_s1, outputs/libero_two_head_univla_vla_adapter,
-           outputs/libero_two_head_villax_vla_adapter]
+           outputs/libero_two_head_univla_vla_adapter_s1, outputs/libero_two_head_villax_vla_adapter]
     tables: [III, I]
     outcomes: true
     compare:
       baseline: {target: action}
       against: [{target: uvt}, {target: two_head}]
+      tasks: ["(suite)"]
     commands:
       - >-
         for s in 0 1; do python train.py +experiment=vla_adapter data=libero_spatial benchmark=libero
@@ -186,26 +187,33 @@ sections:
         run_name=libero_two_head_univla_vla_adapter seed=0 policy.max_steps=4000 'eval.every_steps=[2000]'
         benchmark.early_steps=1000 num_threads=1 eval.workers=1
       - >-
+        python train.py +experiment=two_head_vla_adapter data=libero_spatial benchmark=libero
+        run_name=libero_two_head_univla_vla_adapter_s1 seed=1 policy.max_steps=4000 'eval.every_steps=[2000]'
+        benchmark.early_steps=1000 num_threads=1 eval.workers=1
+      - >-
         python train.py +experiment=two_head_vla_adapter lam=villax_like data=libero_spatial benchmark=libero
         run_name=libero_two_head_villax_vla_adapter seed=0 policy.max_steps=4000 'eval.every_steps=[2000]'
         benchmark.early_steps=1000 num_threads=1 eval.workers=1
     text: >-
-      The paper's main claim on LIBERO's own scenes (libero_spatial: ten pick-and-place tasks, LIBERO's
-      fixed init states, its 220-step limit and 10 wait steps), at the scale this CPU affords: the
-      VLA-Adapter-like policy (tiny Qwen2, regression head) trained from scratch on 30 scripted
-      demonstrations per task (64 px, agentview + wrist, lite render), on the action chunk or on u_t
-      (the UniVLA-like LAM and the MVAE trained once on the same demos, shared by the seeds). Both
-      targets run the same 4000-step schedule and are evaluated at 2000 and 4000 steps on 10 trials
-      per task (100 episodes per evaluation, init states 0-9). These are lite-render, from-scratch,
-      CPU-scale numbers, not comparable with published LIBERO results. The baseline sits near the
-      floor at both budgets (see the calibration below), so this section answers whether UVT lifts the
-      policy off the floor sooner, not the paper's 78.8-vs-95.0 regime. The four jobs ran side by side
-      on the 2-core machine (one thread each); a few evaluation workers were killed by the kernel's
+      The paper's main claim and its Table III on LIBERO's own scenes (libero_spatial: ten
+      pick-and-place tasks, LIBERO's fixed init states, its 220-step limit and 10 wait steps), at the
+      scale this CPU affords: the VLA-Adapter-like policy (tiny Qwen2, regression head) trained from
+      scratch on 30 scripted demonstrations per task (64 px, agentview + wrist, lite render), on the
+      action chunk, on the action chunk plus a head for a LAM's code (two-head, UniVLA-like or
+      Villa-X-like LAM), or on u_t (the UniVLA-like LAM and the MVAE trained once on the same demos,
+      shared by the seeds). Every target runs the same 4000-step schedule and is evaluated at 2000 and
+      4000 steps on 10 trials per task (100 episodes per evaluation, init states 0-9). These are
+      lite-render, from-scratch, CPU-scale numbers, not comparable with published LIBERO results. The
+      baseline sits near the floor at both budgets (see the calibration below), so this section answers
+      whether UVT lifts the policy off the floor sooner, not the paper's 78.8-vs-95.0 regime. The jobs
+      ran two to four side by side on the 2-core machine (one thread each); the two-head jobs started
+      last and some were stopped after their early evaluation when the sitting ended (the footnote and
+      the report's Missing list say which). A few evaluation workers were killed by the kernel's
       out-of-memory killer while tests ran beside them, and their episodes count as failures (reason
-      worker_crash in each run's eval/results_<step>_episodes.csv), on both sides. The power calculation
-      in Statistics measures its variances on these runs: near the floor an episode varies less than it
-      would at 20-80 % success (at most 0.25), so its design holds for this regime only,
-      and its seed-to-seed variance rests on two seeds a method.
+      worker_crash in the table of how episodes end). The power calculation in Statistics measures its
+      variances on these runs: near the floor an episode varies less than it would at 20-80 % success
+      (at most 0.25), so its design holds for this regime only, and its seed-to-seed variance rests on
+      two seeds a method.
 
   - id: libero_loss
     kind: report
@@ -222,6 +230,7 @@ sections:
     compare:
       baseline: {target.align_loss: "null"}
       against: [{target.align_loss: l1}]
+      tasks: ["(suite)"]
     text: >-
       The UVT policy of the section above trained with the authors' release's loss (L1 between û_t and
       u_t, decode weight 1.0: target.align_loss=l1 target.decode_weight=1.0) against the paper's (L2,
