@@ -2,6 +2,7 @@
 and several envs in one process (an env worker holds one per task) each render their own scene."""
 
 import numpy as np
+import pytest
 
 from uvt.sim.env import DEFAULT_CAMERAS, _robosuite, apply_fast_render, make_env, robosuite_kwargs
 from uvt.sim.tasks import get_task
@@ -57,3 +58,23 @@ def test_envs_built_after_another_do_not_change_its_frames():
     finally:
         door.close()
         lift.close()
+
+
+def test_a_worker_keeps_at_most_max_envs_and_a_rebuilt_env_draws_the_same_frames():
+    from uvt.sim.vector_env import EnvSpec, WorkerCore
+
+    core = WorkerCore(EnvSpec(image_size=32, max_envs=1))
+    try:
+        lift = core.env("Lift")
+        first = lift.reset(seed=1)["images"]
+        assert core.env("Lift") is lift                      # kept while it is the one in use
+        core.env("Door").reset(seed=1)
+        assert list(core.envs) == ["Door"]                   # Lift's env was closed to make room
+        again = core.env("Lift")
+        assert again is not lift and list(core.envs) == ["Lift"]
+        assert np.array_equal(again.reset(seed=1)["images"], first)
+    finally:
+        core.close()
+    with pytest.raises(ValueError, match="max_envs must be >= 1"):
+        EnvSpec(max_envs=0)
+

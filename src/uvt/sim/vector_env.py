@@ -24,6 +24,7 @@ import multiprocessing.connection as mpc
 import os
 import time
 import traceback
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -52,6 +53,13 @@ class EnvSpec:
     env_seed: int = 0          # construction seed: collection uses data.seed, so the models match
     fast_render: bool = True
     render_mode: str = "standard"   # standard | lite (LIBERO's decimated meshes, uvt.sim.env.RENDER_MODES)
+    # Envs a worker keeps built, least recently used closed first. Trials arrive task by task, so two cover
+    # a task change; keeping every task's env cost 5-7 GB a worker on LIBERO's ten scenes (OOM beside jobs).
+    max_envs: int = 2
+
+    def __post_init__(self):
+        if int(self.max_envs) < 1:
+            raise ValueError(f"EnvSpec.max_envs must be >= 1, got {self.max_envs}")
 
 
 @dataclass
@@ -92,18 +100,22 @@ class WorkerCore:
 
     def __init__(self, spec: EnvSpec):
         self.spec = spec
-        self.envs: dict[str, Any] = {}
+        self.envs: OrderedDict[str, Any] = OrderedDict()    # least recently used first
         self.perturbations: dict[str, Any] = {}
         self.episode: Episode | None = None
 
     def env(self, task: str):
-        if task not in self.envs:
-            from uvt.sim.env import make_env
+        if task in self.envs:
+            self.envs.move_to_end(task)
+            return self.envs[task]
+        from uvt.sim.env import make_env
 
-            s = self.spec
-            self.envs[task] = make_env(task, image_size=s.image_size, cameras=s.cameras, render=True,
-                                       seed=s.env_seed, controller=s.controller, fast_render=s.fast_render,
-                                       render_mode=s.render_mode)
+        while len(self.envs) >= self.spec.max_envs:
+            _close_quietly(self.envs.popitem(last=False)[1])
+        s = self.spec
+        self.envs[task] = make_env(task, image_size=s.image_size, cameras=s.cameras, render=True,
+                                   seed=s.env_seed, controller=s.controller, fast_render=s.fast_render,
+                                   render_mode=s.render_mode)
         return self.envs[task]
 
     def _set_perturbation(self, env, name: str, cfg: Any) -> None:
@@ -159,11 +171,15 @@ class WorkerCore:
 
     def close(self) -> None:
         for env in self.envs.values():
-            try:
-                env.close()
-            except Exception:  # noqa: BLE001 - closing a broken env must not hide the real error
-                pass
+            _close_quietly(env)
         self.envs.clear()
+
+
+def _close_quietly(env) -> None:
+    try:
+        env.close()
+    except Exception:  # noqa: BLE001 - closing a broken env must not hide the real error
+        pass
 
 
 def _worker_main(conn, spec: EnvSpec) -> None:
