@@ -56,6 +56,12 @@ claims:
     method: {target.align_loss: l1}
     baseline: {target.align_loss: "null"}
     budget: early
+  - claim: UVT at least matches the action baseline with the flow-matching head (pi0.5-like), late (LIBERO-Spatial scenes)
+    paper: "98.4 vs 98.4 (+0.0), pi0.5 on LIBERO-Spatial, final (Table II)"
+    section: libero_heads
+    method: {target: uvt}
+    baseline: {target: action}
+    budget: late
   - claim: u_t groups samples by task more than the action chunk a_t does (LIBERO-Spatial scenes)
     paper: "t-SNE: u_t groups the LIBERO suites, a_t is heavily intermixed (Sec. IV-F, t-SNE figure; no number)"
     section: libero_analysis
@@ -162,7 +168,8 @@ sections:
     title: "LIBERO-Spatial scenes: action, two-head and UVT, regression head (the main claim, Table III)"
     dirs: [outputs/libero_vla_adapter_s0, outputs/libero_vla_adapter_s1, outputs/libero_uvt_vla_adapter,
            outputs/libero_uvt_vla_adapter_s1, outputs/libero_two_head_univla_vla_adapter,
-           outputs/libero_two_head_univla_vla_adapter_s1, outputs/libero_two_head_villax_vla_adapter]
+           outputs/libero_two_head_univla_vla_adapter_s1, outputs/libero_two_head_villax_vla_adapter,
+           outputs/libero_two_head_villax_vla_adapter_s1]
     tables: [III, I]
     outcomes: true
     compare:
@@ -193,6 +200,10 @@ sections:
       - >-
         python train.py +experiment=two_head_vla_adapter lam=villax_like data=libero_spatial benchmark=libero
         run_name=libero_two_head_villax_vla_adapter seed=0 policy.max_steps=4000 'eval.every_steps=[2000]'
+        benchmark.early_steps=1000 num_threads=1 eval.workers=1
+      - >-
+        python train.py +experiment=two_head_vla_adapter lam=villax_like data=libero_spatial benchmark=libero
+        run_name=libero_two_head_villax_vla_adapter_s1 seed=1 policy.max_steps=4000 'eval.every_steps=[2000]'
         benchmark.early_steps=1000 num_threads=1 eval.workers=1
     text: >-
       The paper's main claim and its Table III on LIBERO's own scenes (libero_spatial: ten
@@ -236,6 +247,22 @@ sections:
       u_t, decode weight 1.0: target.align_loss=l1 target.decode_weight=1.0) against the paper's (L2,
       γ = 0.5; target.align_loss=null is the regression head's default, L2), on the same demos, LAM,
       MVAE and schedule. Only the release's loss is run here; its baseline is the two UVT seeds above.
+
+  - id: libero_heads
+    kind: report
+    title: "LIBERO-Spatial scenes: the flow-matching head (Table I's other head)"
+    dirs: [outputs/sweeps/libero_heads]
+    tables: [III]
+    compare:
+      baseline: {target: action}
+      against: [{target: uvt}]
+      tasks: ["(suite)"]
+    commands:
+      - python train.py -m +sweep=libero_heads num_threads=1 eval.workers=1
+    text: >-
+      Table I's pi0.5-like policy (tiny PaliGemma, flow-matching head) on the action chunk and on u_t,
+      same demos, LAM, MVAE, schedule and evaluation as the regression-head section above. Not run in
+      this sitting: the regression head's Table III came first (the issue's order).
 
   - id: libero_calibration
     kind: report

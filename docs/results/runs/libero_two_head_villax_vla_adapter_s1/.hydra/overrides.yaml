@@ -1,0 +1,11 @@
+- +experiment=two_head_vla_adapter
+- lam=villax_like
+- run_name=libero_two_head_villax_vla_adapter_s1
+- seed=1
+- data=libero_spatial
+- benchmark=libero
+- policy.max_steps=4000
+- eval.every_steps=[2000]
+- benchmark.early_steps=1000
+- num_threads=1
+- eval.workers=1
