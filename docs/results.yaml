@@ -287,9 +287,10 @@ sections:
 
   - id: libero_analysis
     kind: analysis
-    title: "Analysis of u_t on LIBERO-Spatial: t-SNE and smoothness"
+    title: "Analysis of u_t on LIBERO-Spatial: t-SNE, smoothness and the LAMs"
     runs:
-      - {name: libero-uvt-upstream, dir: outputs/libero_cache_univla, do: [tsne]}
+      - {name: libero-uvt-upstream, dir: outputs/libero_cache_univla, do: [tsne, lam]}
+      - {name: libero-villax-lam, dir: outputs/libero_cache_villax, do: [lam]}
       - {name: uvt-seed0, dir: outputs/libero_uvt_vla_adapter, do: [smoothness], group: uvt}
       - {name: action-seed0, dir: outputs/libero_vla_adapter_s0, do: [smoothness], group: action}
       - {name: uvt-seed1, dir: outputs/libero_uvt_vla_adapter_s1, do: [smoothness], group: uvt, figure: false}
@@ -301,6 +302,9 @@ sections:
         run_name=libero_cache_univla num_threads=1
       - python -m uvt.analysis.tsne run_dir=outputs/libero_cache_univla
       - >-
+        python train.py +experiment=two_head_vla_adapter lam=villax_like data=libero_spatial benchmark=libero
+        run_until=codes run_name=libero_cache_villax num_threads=1
+      - >-
         for r in libero_uvt_vla_adapter libero_uvt_vla_adapter_s1 libero_vla_adapter_s0 libero_vla_adapter_s1;
         do python -m uvt.analysis.smoothness run_dir=outputs/$r demos=30; done
     text: >-
@@ -310,7 +314,8 @@ sections:
       demonstration (docs/analysis.md). Smoothness compares the actions the four policies of the
       LIBERO-Spatial section (final checkpoints, 4000 steps) execute open-loop on all 30 held-out
       demonstrations (3 per task) with the demonstrations' own (the scripted experts'
-      actions are far rougher than either policy's).
+      actions are far rougher than either policy's). The LAM table measures the two LAMs the LIBERO runs
+      use (UniVLA-like: UVT and its two-head; Villa-X-like: its two-head) on held-out demos.
 
   - id: calibration
     kind: report

@@ -278,6 +278,33 @@ def test_a_claim_whose_method_has_not_run_says_so(repo):
     assert "target=two_head" in row[2] and "lam=villax_like" in row[2]
 
 
+def test_lam_metrics_of_a_run_are_kept_and_tabled(repo):
+    import shutil
+
+    root, _, _ = repo
+    run = root / "outputs" / "lamrun"
+    run.mkdir(parents=True)
+    (run / "metrics.json").write_text(json.dumps({"metrics": {
+        "lam/codebook_usage": 1.0, "lam/probe_r2": 0.079, "lam/probe_r2_shuffled": -0.03, "lam/nmi": 0.142,
+        "lam/nmi_shuffled": 0.014, "lam/recon_gap": 3.0, "lam/metrics_split": "val", "mvae/val_loss": 1.0}}))
+    spec = {"title": "R", "sections": [{"id": "lams", "kind": "analysis", "title": "LAMs", "runs": [
+        {"name": "lamrun", "dir": "outputs/lamrun", "do": ["lam"]},
+        {"name": "never", "dir": "outputs/never", "do": ["lam"]}]}]}
+    (root / "docs" / "lams.yaml").write_text(yaml.safe_dump(spec))
+
+    def table():
+        text = build_results("docs/lams.yaml", out=root / "lams.md", root=root).read_text()
+        return text, {r[0]: r[1:] for r in md_rows(text.split("## LAMs")[1])}
+
+    text, rows = table()
+    assert rows["lamrun"] == ["1.000", "—", "0.079", "-0.030", "0.142", "0.014", "3.000"]
+    assert "the LAM metrics of never" in text
+    kept = json.loads((root / "results" / "lams" / "lamrun" / "lam.json").read_text())   # next to the page
+    assert "metrics_split" not in kept and "mvae/val_loss" not in kept      # scalars of the lam stage only
+    shutil.rmtree(run)                                 # outputs/ gone: the kept copy still makes the table
+    assert table()[1]["lamrun"] == rows["lamrun"]
+
+
 def test_a_claim_must_name_one_method(repo):
     root, _, _ = repo
     spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())

@@ -22,6 +22,7 @@ class AnalysisSection:
     spec: dict
     tsne: list[tuple[str, dict]] = field(default_factory=list)          # (run name, tsne.json)
     smoothness: list[tuple[str, dict]] = field(default_factory=list)
+    lam: list[tuple[str, dict]] = field(default_factory=list)           # (run name, its lam/* metrics)
     jerk: dict[str, list[float]] = field(default_factory=dict)          # group -> the policy's jerk per run
     figures: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
@@ -49,6 +50,9 @@ def analysis_section(sec: dict, page: Page) -> AnalysisSection:
         name, src = entry["name"], page.root / entry["dir"]
         dst = page.files / sec["id"] / name
         for what in entry.get("do", ["tsne", "smoothness"]):
+            if what == "lam":
+                _lam_metrics(s, name, src, dst, entry["dir"])
+                continue
             if (src / "analysis" / f"{what}.json").is_file():      # fresh output next to the run: keep it
                 dst.mkdir(parents=True, exist_ok=True)
                 for f in (src / "analysis" / f"{what}.{ext}" for ext in ("json", "png")):
@@ -66,6 +70,27 @@ def analysis_section(sec: dict, page: Page) -> AnalysisSection:
             if entry.get("figure", True) and (dst / f"{what}.png").is_file():
                 s.figures.append(f"![{what} — {name}]({page.rel(dst / f'{what}.png')})")
     return s
+
+
+def _lam_metrics(s: AnalysisSection, name: str, src, dst, where: str) -> None:
+    """The run's ``lam/*`` scalars (uvt.lam.metrics, in its metrics.json), kept as ``lam.json``."""
+    run_metrics = src / "metrics.json"
+    if run_metrics.is_file():
+        m = json.loads(run_metrics.read_text()).get("metrics", {})
+        lam = {k[len("lam/"):]: v for k, v in m.items() if k.startswith("lam/") and isinstance(v, (int, float))}
+        if lam:
+            dst.mkdir(parents=True, exist_ok=True)
+            (dst / "lam.json").write_text(json.dumps(lam, indent=1, sort_keys=True) + "\n")
+    kept = dst / "lam.json"
+    if kept.is_file():
+        s.lam.append((name, json.loads(kept.read_text())))
+    else:
+        s.missing.append(f"the LAM metrics of {name} (a run of the lam stage: `{where}/metrics.json`)")
+
+
+LAM_COLUMNS = [("codebook usage", "codebook_usage"), ("perplexity", "perplexity"),
+               ("probe R²", "probe_r2"), ("probe R², shuffled codes", "probe_r2_shuffled"), ("NMI", "nmi"),
+               ("NMI, shuffled codes", "nmi_shuffled"), ("recon gap vs shuffled codes", "recon_gap")]
 
 
 def fmt(x) -> str:
@@ -130,6 +155,14 @@ def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
                 "themselves (lower = smoother; ÷ demos: relative to the demonstrations'):", "",
                 markdown(["run", "series", "trajectories", "steps", "norm. mean sq. jerk", "high-band energy",
                           "jerk ÷ demos", "high-band ÷ demos"], rows, [False, False] + [True] * 6)]
+    if s.lam:
+        out += ["The LAMs' codes (uvt.lam.metrics on held-out demos; docs/lam.md): how much action they carry "
+                "(ridge probe to the action chunk, NMI with action clusters, both against shuffled codes) and "
+                "how much better they predict the next frame than a shuffled code (recon gap: PSNR dB for a LAM "
+                "that decodes pixels, feature MSE for one that decodes features):", "",
+                markdown(["run", *(c for c, _k in LAM_COLUMNS)],
+                         [[name, *(fmt(m.get(k)) for _c, k in LAM_COLUMNS)] for name, m in s.lam],
+                         [False] + [True] * len(LAM_COLUMNS))]
     groups = s.groups() if s.jerk else []
     if groups:
         out += ["The policy's normalised jerk by group, mean [95 % t-CI] over runs; the difference's interval "
