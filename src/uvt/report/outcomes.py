@@ -15,8 +15,12 @@ COLUMNS = ["method", "suite", "step", "seeds", "episodes", "reason", "count", "s
 def outcomes(used: list[Run], methods: list[str]) -> pd.DataFrame:
     """One row per method x suite x step x reason seen (tables written before reasons were kept add none)."""
     acc: dict[tuple, dict] = {}
-    for run in used:
+    seen: set[tuple] = set()
+    for run in sorted(used, key=lambda r: str(r.path)):     # a duplicate seed: the first by path, as run_rows
         for step, table in run.evals.items():
+            if (run.method, run.seed, step) in seen:
+                continue
+            seen.add((run.method, run.seed, step))
             for r in table:
                 if r["task"] != SUITE_ROW or r["perturbation"] != NO_PERTURBATION or not r.get("reasons"):
                     continue
