@@ -217,9 +217,8 @@ sections:
       lite-render, from-scratch, CPU-scale numbers, not comparable with published LIBERO results. The
       baseline sits near the floor at both budgets (see the calibration below), so this section answers
       whether UVT lifts the policy off the floor sooner, not the paper's 78.8-vs-95.0 regime. The jobs
-      ran two to four side by side on the 2-core machine (one thread each); the two-head jobs started
-      last and some were stopped after their early evaluation when the sitting ended (the footnote and
-      the report's Missing list say which). A few evaluation workers were killed by the kernel's
+      ran two to four side by side on the 2-core machine (one thread each), the two-head ones last. A
+      few evaluation workers were killed by the kernel's
       out-of-memory killer while tests ran beside them, and their episodes count as failures (reason
       worker_crash in the table of how episodes end). The power calculation in Statistics measures its
       variances on these runs: near the floor an episode varies less than it would at 20-80 % success
