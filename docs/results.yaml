@@ -229,12 +229,16 @@ sections:
     kind: report
     title: "LIBERO-Spatial scenes: the paper's loss vs the release's"
     dirs: [outputs/libero_uvt_vla_adapter, outputs/libero_uvt_vla_adapter_s1,
-           outputs/libero_uvt_l1_release_vla_adapter]
+           outputs/libero_uvt_l1_release_vla_adapter, outputs/libero_uvt_l1_release_vla_adapter_s1]
     tables: [III]
     commands:
       - >-
         python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero
         run_name=libero_uvt_l1_release_vla_adapter seed=0 target.align_loss=l1 target.decode_weight=1.0
+        policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
+      - >-
+        python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero
+        run_name=libero_uvt_l1_release_vla_adapter_s1 seed=1 target.align_loss=l1 target.decode_weight=1.0
         policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
     outcomes: true
     compare:
@@ -245,7 +249,9 @@ sections:
       The UVT policy of the section above trained with the authors' release's loss (L1 between û_t and
       u_t, decode weight 1.0: target.align_loss=l1 target.decode_weight=1.0) against the paper's (L2,
       γ = 0.5; target.align_loss=null is the regression head's default, L2), on the same demos, LAM,
-      MVAE and schedule. Only the release's loss is run here; its baseline is the two UVT seeds above.
+      MVAE and schedule; its baseline is the two UVT seeds above. The release's seed 1 ran last and was
+      stopped after its early evaluation when the sitting ended (the footnote says so); running its
+      command again resumes it to 4000 steps.
 
   - id: libero_heads
     kind: report
