@@ -266,8 +266,7 @@ sections:
       - python train.py -m +sweep=libero_heads num_threads=1 eval.workers=1
     text: >-
       Table I's pi0.5-like policy (tiny PaliGemma, flow-matching head) on the action chunk and on u_t,
-      same demos, LAM, MVAE, schedule and evaluation as the regression-head section above. Not run in
-      this sitting: the regression head's Table III came first (the issue's order).
+      same demos, LAM, MVAE, schedule and evaluation as the regression-head section above.
 
   - id: libero_calibration
     kind: report

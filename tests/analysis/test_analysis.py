@@ -220,6 +220,8 @@ def test_compare_spaces_scores_both_spaces_on_the_same_samples_and_plots():
     one = ts.compare_spaces(u, a, {"task": task, "suite": np.repeat("s0", 120), "demo": demo}, seed=0,
                             max_points=80, perplexity=10)
     assert set(one["metrics"]["spaces"]["u"]["original"]) == {"task"} and len(ts.plot_tsne(one).axes) == 2
+    with pytest.raises(ValueError, match="no label to score"):
+        ts.compare_spaces(u, a, {"demo": demo}, embed=False)
 
 
 # --- smoothness ---------------------------------------------------------------------------------------

@@ -99,7 +99,7 @@ class Report:
     @cached_property
     def outcomes(self) -> pd.DataFrame:
         """How the episodes end, per method x suite x step (``uvt.report.outcomes``)."""
-        return outcomes(self.used, self.methods)
+        return outcomes(self.rows, self.methods)
 
     def outcome_tables(self) -> list[tuple[str, tuple]]:
         """(suite, (header, body, right)) per suite with reasons recorded."""

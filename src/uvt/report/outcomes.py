@@ -4,38 +4,29 @@ says what fails instead: a policy that never gets going (timeouts) or one that g
 
 from __future__ import annotations
 
+from collections import Counter
+
 import pandas as pd
 
 from uvt.eval.metrics import NO_PERTURBATION, REASONS, SUITE_ROW
-from uvt.report.runs import Run
 
 COLUMNS = ["method", "suite", "step", "seeds", "episodes", "reason", "count", "share"]
 
 
-def outcomes(used: list[Run], methods: list[str]) -> pd.DataFrame:
-    """One row per method x suite x step x reason seen (tables written before reasons were kept add none)."""
-    acc: dict[tuple, dict] = {}
-    seen: set[tuple] = set()
-    for run in sorted(used, key=lambda r: str(r.path)):     # a duplicate seed: the first by path, as run_rows
-        for step, table in run.evals.items():
-            if (run.method, run.seed, step) in seen:
-                continue
-            seen.add((run.method, run.seed, step))
-            for r in table:
-                if r["task"] != SUITE_ROW or r["perturbation"] != NO_PERTURBATION or not r.get("reasons"):
-                    continue
-                a = acc.setdefault((run.method, r["suite"], step), {"seeds": set(), "reasons": {}})
-                a["seeds"].add(run.seed)
-                for k, v in r["reasons"].items():
-                    a["reasons"][k] = a["reasons"].get(k, 0) + v
+def outcomes(rows: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
+    """One row per method x suite x step x reason seen, from the report's tidy rows (``run_rows``: duplicates
+    already dropped); tables written before reasons were kept add none."""
+    suite_rows = rows[(rows["task"] == SUITE_ROW) & (rows["perturbation"] == NO_PERTURBATION)
+                      & rows["reasons"].map(bool)]
     order = {m: i for i, m in enumerate(methods)}
-    rows = []
-    for (m, suite, step), a in sorted(acc.items(), key=lambda kv: (kv[0][1], order.get(kv[0][0], len(order)),
-                                                                     kv[0][2])):
-        n = sum(a["reasons"].values())
-        rows += [{"method": m, "suite": suite, "step": step, "seeds": len(a["seeds"]), "episodes": n,
-                  "reason": k, "count": c, "share": c / n} for k, c in a["reasons"].items()]
-    return pd.DataFrame(rows, columns=COLUMNS)
+    out = []
+    for (m, suite, step), g in sorted(suite_rows.groupby(["method", "suite", "step"]),
+                                      key=lambda kv: (kv[0][1], order.get(kv[0][0], len(order)), kv[0][2])):
+        counts = sum((Counter(r) for r in g["reasons"]), Counter())
+        n = sum(counts.values())
+        out += [{"method": m, "suite": suite, "step": step, "seeds": g["seed"].nunique(), "episodes": n,
+                 "reason": k, "count": c, "share": c / n} for k, c in counts.items()]
+    return pd.DataFrame(out, columns=COLUMNS)
 
 
 def outcome_table(df: pd.DataFrame, suite: str) -> tuple[list[str], list[list[str]], list[bool]]:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 
 import uvt.report.layout as L
-from uvt.eval.metrics import NO_PERTURBATION
+from uvt.eval.metrics import NO_PERTURBATION, format_reasons
 from uvt.report.build import Report, collect, relpath
 from uvt.report.layout import HEADERS, WILSON_MARK, markdown
 from uvt.report.methods import CORE, seed_key
@@ -54,7 +54,8 @@ def _write_csvs(rep: Report) -> None:
                         "evaluated_steps": " ".join(map(str, sorted(r.evals))),
                         "issues": "; ".join(i.why for i in r.issues)} for r in rep.runs],
          ["run_dir", "state", "method", *labels, "seed", "expected_steps", "evaluated_steps", "issues"])
-    rows = rep.rows.assign(run_dir=[rep.rel(r.path) for r in rep.rows["run"]]).drop(columns="run")
+    rows = rep.rows.assign(run_dir=[rep.rel(r.path) for r in rep.rows["run"]],
+                           reasons=rep.rows["reasons"].map(format_reasons)).drop(columns="run")
     rows["seed"] = rows["seed"].astype("Int64")
     _csv(rep, "success_by_run", rows)
     summ = rep.summary.assign(seeds=[" ".join(map(str, s)) for s in rep.summary["seeds"]],

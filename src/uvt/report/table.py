@@ -9,6 +9,7 @@ one seed: the run's Wilson interval (``ci = wilson_1_seed``).
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 import pandas as pd
@@ -23,11 +24,12 @@ CI_T, CI_WILSON = "student_t", "wilson_1_seed"
 CELL = ["perturbation", "suite", "task", "step"]
 
 
-def _row(run: Run, step: int, pert: str, suite: str, task: str, n: int, full: int, half: int) -> dict:
+def _row(run: Run, step: int, pert: str, suite: str, task: str, n: int, full: int, half: int,
+         reasons: dict[str, int]) -> dict:
     lo, hi = wilson_interval(full + 0.5 * half, n)
     return {"method": run.method, **run.label, "seed": run.seed, "step": step, "perturbation": pert,
             "suite": suite, "task": task, "n_trials": n, "full": full, "half": half,
-            "success": (full + 0.5 * half) / n, "ci_low": lo, "ci_high": hi, "run": run}
+            "success": (full + 0.5 * half) / n, "ci_low": lo, "ci_high": hi, "reasons": reasons, "run": run}
 
 
 def run_rows(runs: list[Run], extras: list[str]) -> tuple[pd.DataFrame, list[Issue]]:
@@ -44,15 +46,18 @@ def run_rows(runs: list[Run], extras: list[str]) -> tuple[pd.DataFrame, list[Iss
                 continue
             seen[key] = str(run.path)
             pooled: dict[tuple[str, str], np.ndarray] = {}
+            pooled_reasons: dict[tuple[str, str], Counter] = {}
             for r in table:
                 rows.append(_row(run, step, *(r[k] for k in ("perturbation", "suite", "task", "trials", "full",
-                                                              "half"))))
+                                                              "half")), r.get("reasons", {})))
                 if r["perturbation"] != NO_PERTURBATION:
                     pooled[(r["suite"], r["task"])] = pooled.get((r["suite"], r["task"]), 0) + \
                         np.array([r["trials"], r["full"], r["half"]])
-            rows += [_row(run, step, PERTURBED_ALL, s, t, *map(int, c)) for (s, t), c in pooled.items()]
+                    pooled_reasons.setdefault((r["suite"], r["task"]), Counter()).update(r.get("reasons", {}))
+            rows += [_row(run, step, PERTURBED_ALL, s, t, *map(int, c), dict(pooled_reasons[(s, t)]))
+                     for (s, t), c in pooled.items()]
     cols = ["method", *CORE, *extras, "seed", "step", "perturbation", "suite", "task", "n_trials", "full", "half",
-            "success", "ci_low", "ci_high", "run"]
+            "success", "ci_low", "ci_high", "reasons", "run"]
     return pd.DataFrame(rows, columns=cols), issues
 
 

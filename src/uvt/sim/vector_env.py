@@ -54,7 +54,7 @@ class EnvSpec:
     fast_render: bool = True
     render_mode: str = "standard"   # standard | lite (LIBERO's decimated meshes, uvt.sim.env.RENDER_MODES)
     # Envs a worker keeps built, least recently used closed first. Trials arrive task by task, so two cover
-    # a task change; keeping every task's env cost 5-7 GB a worker on LIBERO's ten scenes (OOM beside jobs).
+    # a task change; keeping every task's env got LIBERO workers OOM-killed (benchmarks/bench_worker_memory.py).
     max_envs: int = 2
 
     def __post_init__(self):

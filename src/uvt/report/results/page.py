@@ -58,16 +58,15 @@ def _git_commit(root: Path) -> str | None:
 
 def power_section(pw: dict, s: ReportSection, title: str, page: Page) -> list[str]:
     """Variance components measured on a section's runs, and the design table they give."""
-    out = ["### How many seeds and episodes (power before compute)", ""]
     if s.report is None or s.report.summary.empty:
-        return out + [f"Not computed: {page.link(title)} has no evaluation yet.", ""]
+        return [f"Not computed: {page.link(title)} has no evaluation yet.", ""]
     task, pert = pw.get("task", SUITE_ROW), pw.get("perturbation", NO_PERTURBATION)
     comp = P.measure(s.report, pw.get("budget", "early"), pw.get("suite"), task, pert)
     cost, d, target = P.measure_cost(s.report), float(pw["difference"]), float(pw.get("power", 0.8))
     table = P.design(comp, d, pw.get("seeds", P.SEEDS), pw.get("trials_per_task", P.TRIALS), LEVEL, cost)
     sd = lambda v: f"{100 * v ** 0.5:.1f}"  # noqa: E731
     short = short_names(list(comp.per_task["task"]))
-    out += [f"Measured on {page.link(title)} ({cell_name(pert, task, comp.step)}: {comp.conditions} methods, "
+    out = [f"Measured on {page.link(title)} ({cell_name(pert, task, comp.step)}: {comp.conditions} methods, "
             f"{comp.seeds} seeds, {comp.trials} trials per task and seed), each method's own mean removed; the "
             "model and the estimators are in uvt/report/power.py:", "",
             markdown(["task", "share of episodes", "seed-to-seed variance sb_t (sd, points)",
@@ -140,10 +139,10 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
                  "episodes per seed of each side, and the section it comes from.", "",
                  claims_table(spec["claims"], built, titles, page, spec_path)]
     head += [machine_time_line(machine_time(others), untimed_done(statuses)), "", "## Statistics", "", RULE, ""]
-    for i, pw in enumerate(power_entries(spec)):
-        lines = power_section(pw, built[pw["section"]], titles[pw["section"]], page)
-        head += lines if i == 0 else lines[2:]      # one heading over all the calculations
-    if power_entries(spec):
+    if powers := power_entries(spec):
+        head += ["### How many seeds and episodes (power before compute)", ""]
+        for pw in powers:
+            head += power_section(pw, built[pw["section"]], titles[pw["section"]], page)
         head += ["`uvt.report.power.design(uvt.report.power.measure([dirs]), difference=0.15)` sizes a sweep from "
                  "other runs.", ""]
     page.path.parent.mkdir(parents=True, exist_ok=True)
