@@ -56,6 +56,12 @@ claims:
     method: {target.align_loss: l1}
     baseline: {target.align_loss: "null"}
     budget: early
+  - claim: UVT beats the action baseline with the flow-matching head (pi0.5-like), early (LIBERO-Spatial scenes)
+    paper: "no pi0.5 number at 10k steps (Table I is VLA-Adapter only); \"on both VLA architectures, UVT improves convergence speed\" (Sec. I)"
+    section: libero_heads
+    method: {target: uvt}
+    baseline: {target: action}
+    budget: early
   - claim: UVT at least matches the action baseline with the flow-matching head (pi0.5-like), late (LIBERO-Spatial scenes)
     paper: "98.4 vs 98.4 (+0.0), pi0.5 on LIBERO-Spatial, final (Table II)"
     section: libero_heads
@@ -258,6 +264,7 @@ sections:
     title: "LIBERO-Spatial scenes: the flow-matching head (Table I's other head)"
     dirs: [outputs/sweeps/libero_heads]
     tables: [III]
+    outcomes: true
     compare:
       baseline: {target: action}
       against: [{target: uvt}]
