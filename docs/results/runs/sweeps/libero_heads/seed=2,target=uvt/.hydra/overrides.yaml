@@ -1,0 +1,5 @@
+- target=uvt
+- seed=2
+- +sweep=libero_heads
+- num_threads=1
+- eval.workers=1
