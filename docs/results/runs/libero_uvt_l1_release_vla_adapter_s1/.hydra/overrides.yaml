@@ -1,10 +1,10 @@
 - +experiment=uvt_vla_adapter
+- data=libero_spatial
+- benchmark=libero
 - run_name=libero_uvt_l1_release_vla_adapter_s1
 - seed=1
 - target.align_loss=l1
 - target.decode_weight=1.0
-- data=libero_spatial
-- benchmark=libero
 - policy.max_steps=4000
 - eval.every_steps=[2000]
 - benchmark.early_steps=1000
