@@ -11,6 +11,9 @@ files_dir: results
 # the runs' small files (config, status, metrics, evaluation tables) from outputs/ to records.dir, so it
 # can be made again when outputs/ is gone (a new machine).
 records: {dir: docs/results/runs, outputs: outputs}
+# The smallest difference in success that matters here (the power calculation below is sized for it; the
+# paper's early gains are 8-16 points): an unresolved comparison says whether its interval rules it out.
+margin: 0.15
 text: >-
   What the paper's experiments look like at the scale this 2-core CPU affords: tiny models of the real
   architectures (uvt.policy.backbones), trained from scratch on scripted demonstrations. The LIBERO

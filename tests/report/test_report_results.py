@@ -130,6 +130,30 @@ def test_claims_table_names_the_paper_ours_and_the_verdict(repo):
     assert cluster[3] == "not resolved (1 MVAE)" and cluster[4] == "1 MVAE × 40 points"
 
 
+def test_a_margin_qualifies_every_plain_not_resolved(repo):
+    root, _, plain = repo
+    spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())
+    spec["margin"] = 0.99          # wider than any interval of these fake runs can be
+    (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
+    text = build_results("docs/margin.yaml", out=root / "margin.md", root=root).read_text()
+
+    def verdicts(t):
+        claims = [r[3] for r in md_rows(t.split("## Claims")[1].split("## Statistics")[0])[1:]]
+        cells = [r[-1] for r in md_rows(t.split("## Ablation")[1].split("## Later sweep")[0]) if "Δ" not in r[4]
+                 and r[0].startswith("suite @")]
+        return claims + cells
+
+    before, after = verdicts(plain), verdicts(text)
+    assert len(before) == len(after) and "not resolved" in before
+    for b, a in zip(before, after):
+        assert a == ("not resolved; within ±99" if b == "not resolved" else b)
+    assert "m = 99 points" in text.split("## Statistics")[1] and "m = " not in plain
+    spec["margin"] = 15
+    (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
+    with pytest.raises(ReportError, match="'margin' must be a success-rate difference in \\(0, 1\\)"):
+        build_results("docs/margin.yaml", out=root / "margin.md", root=root)
+
+
 def test_power_section_is_computed_from_the_runs(repo):
     from uvt.report import collect
     from uvt.report.power import design, measure

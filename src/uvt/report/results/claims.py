@@ -38,7 +38,7 @@ def _one(labels: dict, want: dict, what: str, where: str) -> str | None:
     return found[0]
 
 
-def _report_claim(c: dict, s: ReportSection, where: str) -> list[str]:
+def _report_claim(c: dict, s: ReportSection, where: str, margin: float | None = None) -> list[str]:
     rep = s.report
     if rep is None or rep.summary.empty:
         return ["not run yet", "—", "—"]
@@ -58,7 +58,7 @@ def _report_claim(c: dict, s: ReportSection, where: str) -> list[str]:
         return [f"not evaluated yet ({cell_name(cell[0], cell[2], step)})", "—", "—"]
     d, (ea, eb) = cell_difference(rep.rows, m, b, *cell)
     return [f"{points(d.delta)} {interval(d.low, d.high)} points ({100 * summ[(m, *cell)]:.1f} vs "
-            f"{100 * summ[(b, *cell)]:.1f}, {cell_name(cell[0], cell[2], step)})", d.verdict,
+            f"{100 * summ[(b, *cell)]:.1f}, {cell_name(cell[0], cell[2], step)})", d.bounded(margin),
             f"{d.seeds[0]} × {ea} vs {d.seeds[1]} × {eb}"]
 
 
@@ -97,7 +97,7 @@ def claims_table(claims: list[dict], sections: dict, titles: dict, page: Page, s
     for i, c in enumerate(claims):
         where, s = f"{spec_path}: claims[{i}]", sections[c["section"]]
         if isinstance(s, ReportSection):
-            ours = _report_claim(c, s, where)
+            ours = _report_claim(c, s, where, page.margin)
         else:
             ours = (_clustering_claim if c["measure"] == "clustering" else _smoothness_claim)(c, s)
         if ours[1] in (HIGHER, LOWER, "smoother", "rougher"):

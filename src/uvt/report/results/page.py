@@ -35,6 +35,11 @@ from uvt.report.results.times import hms, job_intervals, job_statuses, machine_t
 from uvt.report.runs import ReportError
 from uvt.report.stats import LEVEL, N_BOOT
 
+MARGIN_RULE = ("A plain not resolved also says what its interval still rules out at m = {m:g} points (the spec's "
+               "`margin`, the smallest difference that matters here): **no gain ≥ m** (the interval ends below +m), "
+               "**no loss ≥ m** (it starts above −m), or **within ±m** (both): an underpowered comparison and one "
+               "that excludes the paper's size of effect are different answers.")
+
 RULE = (f"A method is compared with its baseline cell by cell (task or suite, perturbation, budget). The verdict "
         f"reads the {100 * LEVEL:.0f} % interval of the difference of their mean success, with seeds as the unit "
         f"and trials pooled within a seed, from a two-level bootstrap ({N_BOOT} draws, seeded by the cell's name): "
@@ -111,7 +116,7 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
     spec = load_spec(spec_path)
     path = Path(out) if out is not None else Path(spec.get("out", "docs/results.md"))
     path = path if path.is_absolute() else root / path
-    page = Page(path, root, path.parent / spec.get("files_dir", "results"))
+    page = Page(path, root, path.parent / spec.get("files_dir", "results"), margin=spec.get("margin"))
     reports = [s for s in spec["sections"] if s["kind"] == "report"]
     dirs = {s["id"]: kept_dirs(s, root, spec.get("records")) for s in reports}    # every section's runs kept first
     statuses = job_statuses(list(dict.fromkeys(d for ds in dirs.values() for d in ds)))
@@ -138,7 +143,8 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
                  f"{100 * LEVEL:.0f} % interval), the verdict by the rule in [Statistics](#statistics), seeds × "
                  "episodes per seed of each side, and the section it comes from.", "",
                  claims_table(spec["claims"], built, titles, page, spec_path)]
-    head += [machine_time_line(machine_time(others), untimed_done(statuses)), "", "## Statistics", "", RULE, ""]
+    head += [machine_time_line(machine_time(others), untimed_done(statuses)), "", "## Statistics", "",
+             RULE + ("" if page.margin is None else " " + MARGIN_RULE.format(m=100 * page.margin)), ""]
     if powers := power_entries(spec):
         head += ["### How many seeds and episodes (power before compute)", ""]
         for pw in powers:

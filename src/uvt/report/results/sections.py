@@ -20,7 +20,7 @@ from uvt.report.output import build_report
 from uvt.report.records import keep
 from uvt.report.results.times import job_times, times_line
 from uvt.report.runs import ReportError
-from uvt.report.stats import HIGHER, LOWER
+from uvt.report.stats import HIGHER, LOWER, ruled_out
 
 
 def points(x: float) -> str:
@@ -53,6 +53,7 @@ class Page:
     root: Path
     files: Path                                   # docs/results/: each section's own files
     shown: list[tuple] = field(default_factory=list)     # (kind, suite, perturbation, row items, section title)
+    margin: float | None = None                   # the spec's `margin`: what an unresolved interval rules out
 
     def rel(self, p: Path) -> str:
         return os.path.relpath(Path(p).resolve(), self.path.parent.resolve()).replace(os.sep, "/")
@@ -162,7 +163,7 @@ def render_report(s: ReportSection, page: Page) -> list[str]:
     for key, caption in (("plot", "success vs training step"), ("plot_perturbed", "perturbed, pooled")):
         if key in rep.files:
             out += [f"![{caption}]({page.rel(rep.files[key])})", ""]
-    out += render_comparisons(s.comparisons)
+    out += render_comparisons(s.comparisons, page.margin)
     if sec.get("outcomes"):
         for suite, (header, body, right) in rep.outcome_tables():
             out += [f"How the episodes end (`{suite}`, unperturbed, seeds pooled), % of each method's episodes:", "",
@@ -175,7 +176,7 @@ def render_report(s: ReportSection, page: Page) -> list[str]:
     return out
 
 
-def render_comparisons(comps: pd.DataFrame | None) -> list[str]:
+def render_comparisons(comps: pd.DataFrame | None, margin: float | None = None) -> list[str]:
     if comps is None:
         return []
     if comps.empty:
@@ -191,7 +192,7 @@ def render_comparisons(comps: pd.DataFrame | None) -> list[str]:
             [[cell_name(r.perturbation, r.task, r.step), f"{100 * r.mean:.1f}", f"{100 * r.base_mean:.1f}",
               f"{r.seeds} × {r.episodes} vs {r.base_seeds} × {r.base_episodes}", points(r.delta),
               interval(r.low, r.high), f"{r.p_improve:.2f}", f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER)
-              else r.verdict] for r in g.itertuples()],
+              else ruled_out(r.verdict, r.low, r.high, margin)] for r in g.itertuples()],
             [False, True, True, False, True, False, True, False])]
     return out
 

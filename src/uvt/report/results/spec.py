@@ -36,6 +36,10 @@ def load_spec(path: str | os.PathLike) -> dict:
     rec = spec.get("records")
     if rec is not None and (not isinstance(rec, dict) or not rec.get("dir")):
         raise ReportError(f"{path}: 'records' must be a mapping with 'dir' (and optionally 'outputs'), got {rec!r}")
+    margin = spec.get("margin")
+    if margin is not None and not (isinstance(margin, (int, float)) and 0 < margin < 1):
+        raise ReportError(f"{path}: 'margin' must be a success-rate difference in (0, 1) (e.g. 0.15 for 15 points), "
+                          f"got {margin!r}")
     kinds: dict[str, str] = {}
     for i, sec in enumerate(spec["sections"]):
         where = f"{path}: sections[{i}]"
