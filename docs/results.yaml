@@ -59,6 +59,12 @@ claims:
     method: {target.align_loss: l1}
     baseline: {target.align_loss: "null"}
     budget: early
+  - claim: the paper's loss vs the release's, late budget (LIBERO-Spatial scenes)
+    paper: "no number for the release's loss"
+    section: libero_loss
+    method: {target.align_loss: l1}
+    baseline: {target.align_loss: "null"}
+    budget: late
   - claim: UVT beats the action baseline with the flow-matching head (pi0.5-like), early (LIBERO-Spatial scenes)
     paper: "no pi0.5 number at 10k steps (Table I is VLA-Adapter only); \"on both VLA architectures, UVT improves convergence speed\" (Sec. I)"
     section: libero_heads
@@ -258,9 +264,9 @@ sections:
       The UVT policy of the section above trained with the authors' release's loss (L1 between û_t and
       u_t, decode weight 1.0: target.align_loss=l1 target.decode_weight=1.0) against the paper's (L2,
       γ = 0.5; target.align_loss=null is the regression head's default, L2), on the same demos, LAM,
-      MVAE and schedule; its baseline is the two UVT seeds above. The release's seed 1 ran last and was
-      stopped after its early evaluation when the sitting ended (the footnote says so); running its
-      command again resumes it to 4000 steps.
+      MVAE and schedule; its baseline is the UVT seeds above. The release's seed 1 was stopped after its
+      early evaluation when a sitting ended and resumed to 4000 steps from its checkpoint by the same
+      command in the next (a resumed run's later half ran beside other jobs).
 
   - id: libero_heads
     kind: report
