@@ -184,7 +184,8 @@ sections:
     dirs: [outputs/libero_vla_adapter_s0, outputs/libero_vla_adapter_s1, outputs/libero_uvt_vla_adapter,
            outputs/libero_uvt_vla_adapter_s1, outputs/libero_two_head_univla_vla_adapter,
            outputs/libero_two_head_univla_vla_adapter_s1, outputs/libero_two_head_villax_vla_adapter,
-           outputs/libero_two_head_villax_vla_adapter_s1]
+           outputs/libero_two_head_villax_vla_adapter_s1, outputs/libero_uvt_vla_adapter_s2,
+           outputs/libero_two_head_univla_vla_adapter_s2]
     tables: [III, I]
     outcomes: true
     compare:
@@ -213,6 +214,14 @@ sections:
         run_name=libero_two_head_univla_vla_adapter_s1 seed=1 policy.max_steps=4000 'eval.every_steps=[2000]'
         benchmark.early_steps=1000 num_threads=1 eval.workers=1
       - >-
+        python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero
+        run_name=libero_uvt_vla_adapter_s2 seed=2 policy.max_steps=4000 'eval.every_steps=[2000]'
+        benchmark.early_steps=1000 num_threads=1 eval.workers=1
+      - >-
+        python train.py +experiment=two_head_vla_adapter data=libero_spatial benchmark=libero
+        run_name=libero_two_head_univla_vla_adapter_s2 seed=2 policy.max_steps=4000 'eval.every_steps=[2000]'
+        benchmark.early_steps=1000 num_threads=1 eval.workers=1
+      - >-
         python train.py +experiment=two_head_vla_adapter lam=villax_like data=libero_spatial benchmark=libero
         run_name=libero_two_head_villax_vla_adapter seed=0 policy.max_steps=4000 'eval.every_steps=[2000]'
         benchmark.early_steps=1000 num_threads=1 eval.workers=1
@@ -238,12 +247,13 @@ sections:
       worker_crash in the table of how episodes end). The power calculation in Statistics measures its
       variances on these runs: near the floor an episode varies less than it would at 20-80 % success
       (at most 0.25), so its design holds for this regime only, and its seed-to-seed variance rests on
-      two seeds a method.
+      two or three seeds a method. UVT and the UniVLA-like two-head have a third seed, run last to
+      narrow their comparison (the one Table III cell the first two seeds left open).
 
   - id: libero_loss
     kind: report
     title: "LIBERO-Spatial scenes: the paper's loss vs the release's"
-    dirs: [outputs/libero_uvt_vla_adapter, outputs/libero_uvt_vla_adapter_s1,
+    dirs: [outputs/libero_uvt_vla_adapter, outputs/libero_uvt_vla_adapter_s1, outputs/libero_uvt_vla_adapter_s2,
            outputs/libero_uvt_l1_release_vla_adapter, outputs/libero_uvt_l1_release_vla_adapter_s1]
     tables: [III]
     commands:

@@ -1,0 +1,10 @@
+- +experiment=two_head_vla_adapter
+- data=libero_spatial
+- benchmark=libero
+- run_name=libero_two_head_univla_vla_adapter_s2
+- seed=2
+- policy.max_steps=4000
+- eval.every_steps=[2000]
+- benchmark.early_steps=1000
+- num_threads=1
+- eval.workers=1
