@@ -248,7 +248,9 @@ sections:
       variances on these runs: near the floor an episode varies less than it would at 20-80 % success
       (at most 0.25), so its design holds for this regime only, and its seed-to-seed variance rests on
       two or three seeds a method. UVT and the UniVLA-like two-head have a third seed, run last to
-      narrow their comparison (the one Table III cell the first two seeds left open).
+      narrow their comparison (the one Table III cell the first two seeds left open): the seed was added
+      after looking at that interval, and the interval is not corrected for the second look (optional
+      stopping makes a 95 % interval somewhat too confident; the seed's own number was not seen first).
 
   - id: libero_loss
     kind: report
