@@ -146,17 +146,15 @@ claims:
     budget: early
 
 # Power before compute (uvt.report.power): the seed-to-seed and trial-to-trial variances measured on a
-# section's runs at a budget, and the seeds x trials per task that resolve `difference` with `power`;
-# one entry per section measured (LIBERO's main claim first).
+# section's runs at a budget, and the seeds x trials per task that resolve `difference` (default: `margin`)
+# with `power`; one entry per section measured (LIBERO's main claim first).
 power:
   - section: libero_spatial
     budget: early
-    difference: 0.15
     power: 0.8
     seeds: [2, 3, 4, 6, 8, 10]
   - section: target_ablation
     budget: early
-    difference: 0.15
     power: 0.8
 
 sections:

@@ -148,6 +148,11 @@ def test_a_margin_qualifies_every_plain_not_resolved(repo):
     for b, a in zip(before, after):
         assert a == ("not resolved; within ±99" if b == "not resolved" else b)
     assert "m = 99 points" in text.split("## Statistics")[1] and "m = " not in plain
+    spec["margin"] = 0.30          # a power entry without its own difference sizes for the margin
+    del spec["power"]["difference"]
+    (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
+    text = build_results("docs/margin.yaml", out=root / "margin.md", root=root).read_text()
+    assert "difference d of 30 points higher" in text
     spec["margin"] = 15
     (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
     with pytest.raises(ReportError, match="'margin' must be a success-rate difference in \\(0, 1\\)"):

@@ -7,7 +7,16 @@ import pytest
 from scipy import stats
 
 from uvt.report.power import Cost, cheapest, components, design
-from uvt.report.stats import HIGHER, LOWER, UNRESOLVED, Difference, difference, prob_improvement, seed_difference
+from uvt.report.stats import (
+    HIGHER,
+    LOWER,
+    UNRESOLVED,
+    Difference,
+    difference,
+    prob_improvement,
+    ruled_out,
+    seed_difference,
+)
 
 
 def cells(*seeds, trials=20):
@@ -40,17 +49,18 @@ def test_one_seed_is_not_resolved_whatever_the_interval():
 
 
 def test_an_unresolved_interval_says_what_it_rules_out():
-    def d(low, high, seeds=(3, 3)):
-        return Difference((low + high) / 2, low, high, 0.5, seeds)
-    assert d(-0.05, 0.08).bounded(0.15) == f"{UNRESOLVED}; within ±15"
-    assert d(-0.20, 0.08).bounded(0.15) == f"{UNRESOLVED}; no gain ≥ 15"
-    assert d(-0.05, 0.30).bounded(0.15) == f"{UNRESOLVED}; no loss ≥ 15"
-    assert d(-0.30, 0.30).bounded(0.15) == UNRESOLVED              # too wide to rule anything out
-    assert d(-0.05, 0.15).bounded(0.15) == f"{UNRESOLVED}; no loss ≥ 15"   # reaching +m does not rule it out
-    assert d(-0.05, 0.08).bounded(None) == UNRESOLVED
+    def q(low, high, margin=0.15, seeds=(3, 3)):
+        d = Difference((low + high) / 2, low, high, 0.5, seeds)
+        return ruled_out(d.verdict, d.low, d.high, margin)
+    assert q(-0.05, 0.08) == f"{UNRESOLVED}; within ±15"
+    assert q(-0.20, 0.08) == f"{UNRESOLVED}; no gain ≥ 15"
+    assert q(-0.05, 0.30) == f"{UNRESOLVED}; no loss ≥ 15"
+    assert q(-0.30, 0.30) == UNRESOLVED              # too wide to rule anything out
+    assert q(-0.05, 0.15) == f"{UNRESOLVED}; no loss ≥ 15"   # reaching +m does not rule it out
+    assert q(-0.05, 0.08, margin=None) == UNRESOLVED
     # a resolved verdict already says more; one seed a side bounds nothing (no seed variance)
-    assert d(0.02, 0.08).bounded(0.15) == HIGHER and d(-0.08, -0.02).bounded(0.15) == LOWER
-    assert d(-0.05, 0.08, seeds=(1, 3)).bounded(0.15) == f"{UNRESOLVED} (1 seed)"
+    assert q(0.02, 0.08) == HIGHER and q(-0.08, -0.02) == LOWER
+    assert q(-0.05, 0.08, seeds=(1, 3)) == f"{UNRESOLVED} (1 seed)"
 
 
 def test_seeds_that_agree_still_carry_their_trial_noise():

@@ -5,7 +5,7 @@ The difference's 95 % interval is a two-level bootstrap after rliable (Agarwal e
 github.com/google-research/rliable), seeds as the unit: per stratum (a task, or task x perturbation) the
 seeds are drawn with replacement, independently across strata, then each drawn seed's episodes. higher /
 lower: the interval is above / below 0, else not resolved; one seed a side: not resolved (1 seed). An
-unresolved interval can still rule out a difference that matters (``bounded``: no gain / no loss of a
+unresolved interval can still rule out a difference that matters (``ruled_out``: no gain / no loss of a
 margin or more). The probability of improvement is rliable's. Draws are seeded by the cell's name: the
 page is reproducible.
 """
@@ -82,16 +82,12 @@ class Difference:
             return f"{UNRESOLVED} (1 seed)"
         return HIGHER if self.low > 0 else LOWER if self.high < 0 else UNRESOLVED
 
-    def bounded(self, margin: float | None) -> str:
-        """The verdict, and for a plain "not resolved" what its interval still rules out at ``margin``
-        (a rate, e.g. 0.15): underpowered ("not resolved") is not the same answer as "no 15-point gain"."""
-        return ruled_out(self.verdict, self.low, self.high, margin)
-
 
 def ruled_out(verdict: str, low: float, high: float, margin: float | None) -> str:
     """``verdict`` with what the interval [low, high] excludes: a gain >= margin (high < margin), a loss
-    >= margin (low > -margin), or both (within ±margin). Only a plain "not resolved" is qualified: a
-    resolved verdict already says more, and one seed a side has no seed variance to bound anything."""
+    >= margin (low > -margin), or both (within ±margin). Underpowered is not the same answer as "no
+    15-point gain". Only a plain "not resolved" is qualified: a resolved verdict already says more, and
+    one seed a side has no seed variance to bound anything."""
     if verdict != UNRESOLVED or margin is None:
         return verdict
     pts = f"{100 * margin:g}"

@@ -18,7 +18,7 @@ from uvt.report.layout import markdown
 from uvt.report.results.analysis import MEASURES, AnalysisSection, fmt, smooth_verdict
 from uvt.report.results.sections import Page, ReportSection, cell_name, interval, points
 from uvt.report.runs import ReportError
-from uvt.report.stats import HIGHER, LOWER, UNRESOLVED, seed_difference
+from uvt.report.stats import HIGHER, LOWER, UNRESOLVED, ruled_out, seed_difference
 
 HEADER = ["claim", "paper", "ours: Δ [95 % CI]", "verdict", "seeds × episodes", "section"]
 
@@ -58,7 +58,8 @@ def _report_claim(c: dict, s: ReportSection, where: str, margin: float | None = 
         return [f"not evaluated yet ({cell_name(cell[0], cell[2], step)})", "—", "—"]
     d, (ea, eb) = cell_difference(rep.rows, m, b, *cell)
     return [f"{points(d.delta)} {interval(d.low, d.high)} points ({100 * summ[(m, *cell)]:.1f} vs "
-            f"{100 * summ[(b, *cell)]:.1f}, {cell_name(cell[0], cell[2], step)})", d.bounded(margin),
+            f"{100 * summ[(b, *cell)]:.1f}, {cell_name(cell[0], cell[2], step)})",
+            ruled_out(d.verdict, d.low, d.high, margin),
             f"{d.seeds[0]} × {ea} vs {d.seeds[1]} × {eb}"]
 
 

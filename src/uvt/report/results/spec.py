@@ -73,6 +73,8 @@ def load_spec(path: str | os.PathLike) -> dict:
         where = f"{path}: power[{i}]"
         if not isinstance(pw, dict):
             raise ReportError(f"{where}: expected a mapping (section, difference, ...), got {pw!r}")
+        if margin is not None:
+            pw.setdefault("difference", margin)     # the difference the page calls "the one that matters"
         _need(where, pw, "section", "difference")
         if kinds.get(pw["section"]) != "report":
             raise ReportError(f"{where}: section {pw['section']!r} is not a report section of the spec")
