@@ -13,6 +13,7 @@ import logging
 import shutil
 
 import lightning as L
+import numpy as np
 from omegaconf import DictConfig
 
 from uvt.core.config import to_plain
@@ -51,7 +52,20 @@ def build_module(cfg: DictConfig, dm, ctx):
                         proprio_dim=dm.proprio_dim, num_views=len(cfg.data.cameras),
                         image_size=int(cfg.data.image_size), instructions=instructions,
                         mvae_artifact=mvae_artifact, lam_meta=lam_meta,
-                        optim_cfg=to_plain(cfg.policy.get("optim")) or None, seed=int(cfg.seed))
+                        optim_cfg=to_plain(cfg.policy.get("optim")) or None, seed=int(cfg.seed),
+                        u_train=_u_train(cfg, dm, ctx))
+
+
+def _u_train(cfg: DictConfig, dm, ctx):
+    """The valid rows of targets.npz that belong to training demos (target.standardize's statistics)."""
+    if cfg.target.name != "uvt" or cfg.target.get("standardize", "none") == "none":
+        return None
+    from uvt.data.artifacts import load_targets
+
+    targets = load_targets(ctx.path_of("targets") / "targets.npz")
+    train = {d.key for d in dm.demo_set.splits["train"]}
+    rows = targets["valid"] & np.isin(targets["demo"], sorted(train))
+    return targets["u"][rows]
 
 
 def policy_datamodule(cfg: DictConfig, ctx):

@@ -55,6 +55,21 @@ def _uvt_parts(mvae_artifact: Any, chunk: int, action_dim: int, action_stats: di
     return cfg, art.model.action_decoder, mvae_stats
 
 
+def _u_standardization(target_cfg: dict, u_train: np.ndarray | None) -> dict:
+    """The uvt target's config with the statistics its ``standardize`` option needs (kept in the checkpoint)."""
+    from uvt.policy.targets.uvt import u_statistics
+
+    mode = target_cfg.get("standardize", "none")
+    if mode == "none" or target_cfg.get("u_shift") is not None:
+        return target_cfg
+    if u_train is None:
+        raise ValueError(f"target.standardize={mode!r} needs u_train (the valid training rows of targets.npz) "
+                         f"to compute its statistics; set target.standardize=none to train on raw u")
+    shift, scale = u_statistics(u_train, mode)
+    log.info("u standardised (%s) with %d training rows: scale %.3f-%.3f", mode, len(u_train), min(scale), max(scale))
+    return {**target_cfg, "u_shift": shift, "u_scale": scale}
+
+
 def check_backbone_paths(backbone_cfg) -> None:
     """Real backbones: fail now, with the fix, rather than deep inside transformers (the pipeline calls
     this before any stage runs)."""
@@ -73,9 +88,10 @@ def check_backbone_paths(backbone_cfg) -> None:
 def build_policy(backbone_cfg, head_cfg, target_cfg, *, action_stats: dict, proprio_stats: dict, chunk: int,
                  action_dim: int, proprio_dim: int, num_views: int, image_size: int | tuple[int, int],
                  instructions: list[str], mvae_artifact=None, lam_meta: dict | None = None,
-                 optim_cfg: dict | None = None, seed: int = 0) -> VLAModule:
+                 optim_cfg: dict | None = None, seed: int = 0, u_train: np.ndarray | None = None) -> VLAModule:
     """A fresh VLAModule. ``*_cfg``: the composed conf/{backbone,head,target} nodes (DictConfig or dict).
-    The optimiser config is the head's ``optim`` block updated by ``optim_cfg``."""
+    The optimiser config is the head's ``optim`` block updated by ``optim_cfg``. ``u_train`` (S, D): the
+    valid training rows of the targets artifact, which ``target.standardize`` takes its statistics from."""
     backbone_cfg = _plain(backbone_cfg, "backbone")
     head_cfg = _plain(head_cfg, "head")
     target_cfg = _plain(target_cfg, "target")
@@ -90,6 +106,7 @@ def build_policy(backbone_cfg, head_cfg, target_cfg, *, action_stats: dict, prop
     mvae_config = decoder = None
     if getattr(tcls, "name", None) == "uvt":
         mvae_config, decoder, action_stats = _uvt_parts(mvae_artifact, int(chunk), int(action_dim), action_stats)
+        target_cfg = _u_standardization(target_cfg, u_train)
     elif mvae_artifact is not None:
         log.info("mvae_artifact ignored: target %s does not use it", target_cfg["_target_"])
     if getattr(tcls, "name", None) == "two_head":

@@ -57,6 +57,7 @@ class FlowTerms:
     v_hat: Tensor   # predicted velocity (B, T, c)
     v: Tensor       # target velocity eps - x
     x_hat: Tensor   # one-step clean estimate x_t - t * v_hat
+    t: Tensor       # the flow time of each sample (B,)
 
 
 class FlowMatchingHead(nn.Module):
@@ -103,7 +104,7 @@ class FlowMatchingHead(nn.Module):
         tt = t.view(-1, 1, 1)
         x_t = tt * eps + (1.0 - tt) * x
         v_hat = self.velocity(feats, x_t, t)
-        return FlowTerms(v_hat=v_hat, v=eps - x, x_hat=x_t - tt * v_hat)
+        return FlowTerms(v_hat=v_hat, v=eps - x, x_hat=x_t - tt * v_hat, t=t)
 
     @torch.no_grad()
     def sample(self, feats: BackboneOutput, generator: torch.Generator | None = None) -> Tensor:
