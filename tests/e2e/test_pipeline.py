@@ -88,3 +88,22 @@ def test_notebooks_execute_against_the_smoke_run(smoke, notebook, monkeypatch):
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}).execute()
     assert any(o.get("output_type") == "display_data" for c in nb.cells if c.cell_type == "code"
                for o in c.get("outputs", [])), "the notebook drew no figure"
+
+
+def test_flow_diagnostics_of_the_smoke_run_finished_and_mid_training(smoke, monkeypatch, tmp_path):
+    from uvt.analysis import flow
+
+    tmp, _ = smoke
+    run = tmp / "out" / "smoke"
+    monkeypatch.setenv("UVT_CACHE", str(tmp / "cache"))
+    done = flow.main([f"run_dir={run}", "batches=1"])
+    assert done["target"] == "uvt" and done["u_spread"]["rows"] > 0
+    assert (run / "flow_diagnostics.json").is_file()
+    # A run still training has no metrics.json: its upstream artifacts are found in the cache by key.
+    live = tmp_path / "live"
+    (live / ".hydra").mkdir(parents=True)
+    for f in ("config.yaml", "hydra.yaml"):
+        (live / ".hydra" / f).write_bytes((run / ".hydra" / f).read_bytes())
+    mid = flow.main([f"run_dir={live}", "batches=1", f"ckpt={run / 'policy.ckpt'}"])
+    assert mid["true_target_decoded_l1"] == done["true_target_decoded_l1"]
+    assert (live / "flow_diagnostics_policy.json").is_file()

@@ -4,7 +4,7 @@ schedule and upstream artifacts (docs/policy.md#uvt-on-the-flow-matching-head)."
 from omegaconf import OmegaConf
 from sweep.test_sweeps import _compose, _points
 
-from uvt.core.config import stage_key
+from uvt.pipeline.graph import stage_artifacts
 from uvt.sweep import checks as CK
 
 CHANGES = {"uvt_flow_std": ("standardize", "per_dim"), "uvt_flow_tokens8": ("tokens", 8),
@@ -12,16 +12,7 @@ CHANGES = {"uvt_flow_std": ("standardize", "per_dim"), "uvt_flow_tokens8": ("tok
 
 
 def upstream_keys(cfg) -> dict:
-    """The content keys of the cached stages this config uses, computed as the stage graph does."""
-    from uvt.pipeline.graph import STAGES, plan
-
-    keys = {}
-    for name in plan(cfg):
-        stage = STAGES[name]
-        if stage.cached:
-            keys[name] = stage_key(name, stage.config(cfg), {u: keys[u] for u in stage.upstream if u in keys},
-                                   stage.version)
-    return keys
+    return {name: r.key for name, r in stage_artifacts(cfg).items()}
 
 
 def test_flow_screen_is_the_main_job_with_one_change_at_a_time():

@@ -10,7 +10,8 @@ For a flow policy (target action or uvt) on validation batches:
 All in normalised action units (q01/q99 -> [-1, 1]), as the policy's val/action_l1.
 
 ``python -m uvt.analysis.flow run_dir=outputs/uvt_pi05`` prints the table and writes
-``<run dir>/flow_diagnostics.json``.
+``<run dir>/flow_diagnostics.json``; ``ckpt=<run dir>/checkpoints/last.ckpt`` measures a run that is still
+training (its upstream artifacts are found in the cache by their keys).
 """
 
 from __future__ import annotations
@@ -26,7 +27,15 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from uvt.analysis.io import load_run_policy, parse_overrides, resolve_run_dir, stage_path
+from uvt.analysis.io import (
+    RunDirError,
+    load_run_policy,
+    parse_overrides,
+    read_metrics,
+    repo_root,
+    resolve_run_dir,
+    stage_path,
+)
 from uvt.policy.targets.base import action_weights, masked_mean
 
 T_EDGES = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
@@ -128,46 +137,76 @@ def flow_diagnostics(policy, batches: Sequence[dict], *, steps: Sequence[int] = 
     return out
 
 
-def run_batches(run_dir: Path, n: int) -> tuple[Any, list[dict], dict]:
-    """The run's policy, ``n`` of its validation batches, and the targets' spread (uvt)."""
+def run_config(run_dir: Path):
+    """The run's composed config (.hydra/config.yaml), with the paths Hydra filled in at run time set."""
     from omegaconf import OmegaConf
 
+    f = run_dir / ".hydra" / "config.yaml"
+    if not f.is_file():
+        raise RunDirError(f"{f}: no such file; the run directory of a train.py run has it")
+    cfg = OmegaConf.load(f)
+    hydra = run_dir / ".hydra" / "hydra.yaml"
+    cwd = OmegaConf.select(OmegaConf.load(hydra), "hydra.runtime.cwd") if hydra.is_file() else None
+    cfg.paths.root_dir = str(cwd or repo_root(run_dir))   # where it ran: the cache default is relative to it
+    cfg.paths.run_dir = str(run_dir)
+    return cfg
+
+
+def upstream_paths(run_dir: Path, cfg) -> dict[str, Path]:
+    """Where the run's upstream artifacts are: from its metrics.json once it finished, else located by
+    their keys (a run still training)."""
+    if (run_dir / "metrics.json").is_file():
+        return {name: stage_path(run_dir, name) for name in read_metrics(run_dir)["stages"] if name != "policy"}
+    from uvt.pipeline.graph import stage_artifacts
+
+    found = stage_artifacts(cfg)
+    missing = [n for n, r in found.items() if not r.hit]
+    if missing:
+        raise RunDirError(f"{run_dir}: stages {missing} of its config are not in the cache {cfg.paths.cache_dir}")
+    return {n: r.path for n, r in found.items()}
+
+
+def run_batches(run_dir: Path, n: int, ckpt: str | None = None) -> tuple[Any, list[dict], dict, dict]:
+    """The run's policy (or the checkpoint ``ckpt``), ``n`` of its validation batches, the targets' spread
+    (uvt) and the upstream artifact paths."""
     from uvt.data.artifacts import load_targets
     from uvt.pipeline.stages import datamodule
+    from uvt.policy import load_policy
 
-    cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
-    policy = load_run_policy(run_dir)
+    cfg = run_config(run_dir)
+    policy = load_policy(ckpt) if ckpt else load_run_policy(run_dir)
+    paths = upstream_paths(run_dir, cfg)
     kw, spread = {}, {}
     if policy.target.name == "uvt":
-        targets_file = stage_path(run_dir, "targets") / "targets.npz"
-        kw["targets_file"] = targets_file
-        t = load_targets(targets_file)
+        kw["targets_file"] = paths["targets"] / "targets.npz"
+        t = load_targets(kw["targets_file"])
         spread = u_spread(t["u"][t["valid"]])
-    dm = datamodule(cfg, stage_path(run_dir, "demos"), **kw)
+    dm = datamodule(cfg, paths["demos"], **kw)
     batches = []
     for i, batch in enumerate(dm.val_dataloader()):
         if i >= n:
             break
         batches.append(batch)
-    return policy, batches, spread
+    return policy, batches, spread, paths
 
 
 def main(argv: Sequence[str]) -> dict:
-    kw = parse_overrides(argv, {"run_dir": str, "batches": int, "seed": int})
+    kw = parse_overrides(argv, {"run_dir": str, "batches": int, "seed": int, "ckpt": str})
     run_dir = resolve_run_dir(kw.get("run_dir") or "outputs/uvt_pi05")
-    policy, batches, spread = run_batches(run_dir, kw.get("batches", 10))
+    policy, batches, spread, paths = run_batches(run_dir, kw.get("batches", 10), kw.get("ckpt"))
     mvae_decoder = None
     if policy.target.name == "uvt":
         from uvt.mvae import load_artifact
 
-        mvae_decoder = load_artifact(stage_path(run_dir, "mvae")).model.action_decoder
-    out = {"run_dir": str(run_dir), "u_spread": spread,
+        mvae_decoder = load_artifact(paths["mvae"]).model.action_decoder
+    out = {"run_dir": str(run_dir), "ckpt": kw.get("ckpt") or "policy.ckpt", "u_spread": spread,
            **flow_diagnostics(policy, batches, mvae_decoder=mvae_decoder, seed=kw.get("seed", 0))}
     for k, v in out.items():
         if not isinstance(v, list):
             print(f"{k:40s} {v if not isinstance(v, float) else f'{v:.4f}'}")
-    (run_dir / "flow_diagnostics.json").write_text(json.dumps(out, indent=2))
-    print(f"wrote {run_dir / 'flow_diagnostics.json'}")
+    name = "flow_diagnostics.json" if not kw.get("ckpt") else f"flow_diagnostics_{Path(kw['ckpt']).stem}.json"
+    (run_dir / name).write_text(json.dumps(out, indent=2))
+    print(f"wrote {run_dir / name}")
     return out
 
 

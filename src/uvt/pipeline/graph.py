@@ -48,6 +48,25 @@ def plan(cfg: DictConfig) -> list[str]:
     return [s for s in needed if STAGE_ORDER.index(s) <= cut]
 
 
+def stage_artifacts(cfg: DictConfig) -> dict[str, StageResult]:
+    """The upstream stages ``cfg`` uses, keyed and located as ``run`` would, without building any: a
+    stage not in the cache yet has ``hit`` False and a path that does not exist."""
+    ctx = Context(cfg, ArtifactCache(cfg.paths.cache_dir), Path())   # the run dir is only the policy's
+    for name in plan(cfg):
+        stage = STAGES[name]
+        if not stage.cached:
+            continue
+        if stage.provided is not None and (given := stage.provided(ctx)) is not None:
+            ctx.results[name] = given
+            continue
+        up = {u: ctx.results[u].key for u in stage.upstream if u in ctx.results}
+        key = stage_key(name, stage.config(cfg), up, stage.version)
+        art = ctx.cache.get(name, key)
+        path = (art.path if art else ctx.cache.path(name, key)) / stage.artifact
+        ctx.results[name] = StageResult(name, key, path, art is not None, 0.0, {})
+    return ctx.results
+
+
 def run_stage(ctx: Context, stage: Stage) -> StageResult:
     if stage.provided is not None and (given := stage.provided(ctx)) is not None:
         return given
