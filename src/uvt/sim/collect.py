@@ -190,6 +190,7 @@ def collect_task(task: str | TaskSpec, out_dir: str | os.PathLike, demos_per_tas
     from uvt.data.hdf5 import DemoWriter
 
     spec = get_task(task) if isinstance(task, str) else task
+    _check_collectable([spec])
     if demos_per_task < 1:
         raise ValueError(f"demos_per_task must be >= 1, got {demos_per_task}")
     cameras = tuple(cameras)
@@ -339,7 +340,17 @@ def collect_suite(suite: str, out_dir: str | os.PathLike, tasks: Iterable[str] |
         if unknown:
             raise KeyError(f"tasks {unknown} are not in suite {suite!r}; valid: {sorted(names)}")
         specs = [s for s in specs if s.name in tasks]
+    _check_collectable(specs)   # before any task is collected
     return [collect_task(s, out_dir, **kwargs) for s in specs]
+
+
+def _check_collectable(specs: Iterable[TaskSpec]) -> None:
+    """Refuse evaluation-only tasks (LIBERO-PRO's perturbed suites): no demo is ever collected on them."""
+    refused = [s for s in specs if s.evaluation_only]
+    if refused:
+        s = refused[0]
+        raise ValueError(f"{len(refused)} task(s) of suite {s.suite!r} are for evaluation only, e.g. {s.name!r}: "
+                         f"{s.evaluation_only}")
 
 
 def collect_data(data_cfg: Mapping, out_dir: str | os.PathLike, progress: bool = True) -> list[Path]:

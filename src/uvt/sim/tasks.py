@@ -17,7 +17,14 @@ from typing import Any
 _TASK_MODULES = ("uvt.sim.tasks_single_arm", "uvt.sim.tasks_bimanual")
 # Suites registered on first use by a module that needs an optional install (LIBERO: the `libero` extra).
 LIBERO_SUITES = ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
-_SUITE_MODULES = {s: "uvt.sim.tasks_libero" for s in LIBERO_SUITES}
+# LIBERO-PRO's perturbed copies of four of them (evaluation only; uvt.sim.tasks_liberopro), and per base
+# suite a group of the base suite and its four perturbed ones: one evaluation gives the robustness table.
+LIBERO_PRO_BASES = ("libero_spatial", "libero_object", "libero_goal", "libero_10")
+LIBERO_PRO_PERTURBATIONS = ("swap", "object", "lan", "task")
+LIBERO_PRO_SUITES = tuple(f"{b}_{p}" for b in LIBERO_PRO_BASES for p in LIBERO_PRO_PERTURBATIONS)
+SUITE_GROUPS = {f"{b}_pro": (b, *(f"{b}_{p}" for p in LIBERO_PRO_PERTURBATIONS)) for b in LIBERO_PRO_BASES}
+_SUITE_MODULES = {**{s: "uvt.sim.tasks_libero" for s in LIBERO_SUITES},
+                  **{s: "uvt.sim.tasks_liberopro" for s in LIBERO_PRO_SUITES}}
 
 SuccessFn = Callable[[Any], bool]  # called with the robosuite env
 
@@ -55,6 +62,7 @@ class TaskSpec:
     # builder(spec, image_size=, cameras=, render=, seed=, controller=) -> a robosuite env without camera obs.
     builder: Callable[..., Any] | None = None
     mirror_images: bool = False                        # frames flipped left-right (LIBERO's convention, docs/libero.md)
+    evaluation_only: str = ""                          # why no demo may be collected on it ("": collectable)
 
     def __post_init__(self):
         if len(self.paraphrases) < 3:
@@ -136,9 +144,10 @@ def get_task(name: str) -> TaskSpec:
 
 
 def suite_names() -> list[str]:
-    """Every suite, the ones registered on first use included (nothing is loaded for them here)."""
+    """Every suite, the ones registered on first use and the suite groups included (nothing is loaded
+    for them here)."""
     _load()
-    return sorted({spec.suite for spec in _REGISTRY.values()} | set(_SUITE_MODULES))
+    return sorted({spec.suite for spec in _REGISTRY.values()} | set(_SUITE_MODULES) | set(SUITE_GROUPS))
 
 
 def suites() -> dict[str, list[str]]:
@@ -151,6 +160,9 @@ def suites() -> dict[str, list[str]]:
 
 
 def get_suite(name: str) -> list[TaskSpec]:
+    """The tasks of a suite, or of every suite of a group (``SUITE_GROUPS``), in order."""
+    if name in SUITE_GROUPS:
+        return [t for member in SUITE_GROUPS[name] for t in get_suite(member)]
     if name in _SUITE_MODULES:
         _load_suite_module(_SUITE_MODULES[name], required=True)
     s = suites()

@@ -47,6 +47,12 @@ def build_raw_env(spec: TaskSpec, *, image_size: int, cameras, render: bool, see
     if render_mode == "standard":
         return build()
     from uvt.sim.libero import lite
+    from uvt.sim.libero.suites import get_task
+
+    if get_task(spec.name).package == "liberopro":   # set up before lite redirects its asset paths too
+        from uvt.sim.libero.pro import ensure_liberopro
+
+        ensure_liberopro()
 
     with lite.lite_assets(lite.LiteSettings()):   # read while the env loads its XMLs; hard_reset=False keeps them
         return build()
@@ -81,6 +87,8 @@ def _paraphrases(language: str, bddl: str) -> tuple[str, ...]:
 
 
 def _expert(name: str) -> str:
+    """The scripted expert of a task (a LIBERO-PRO task: its base task's, which reads the goal from the
+    perturbed BDDL), or ""."""
     try:
         from uvt.sim.libero.experts import EXPERTS as REGISTRY
     except ImportError:
@@ -91,22 +99,24 @@ def _expert(name: str) -> str:
     return cls if isinstance(cls, str) else f"{cls.__module__}:{cls.__qualname__}"
 
 
+def task_spec(t, suites, evaluation_only: str = "") -> TaskSpec:
+    """The uvt task of a ``uvt.sim.libero.suites.LiberoTask`` (any LIBERO or LIBERO-PRO suite)."""
+    return TaskSpec(
+        name=t.name, suite=t.suite, env_name=t.problem_name, robots=("Panda",),
+        instruction=t.benchmark_language.strip(),
+        paraphrases=_paraphrases(t.benchmark_language, t.instruction),
+        horizon=t.max_steps, expert=_expert(t.benchmark_name or t.name), action_dim=7,
+        # where the benchmark keeps it (relative to its bddl_files)
+        env_kwargs={"bddl_file_name": f"{t.suite}/{t.benchmark_name or t.name}.bddl"},
+        success=_success, wait_steps=suites.NUM_WAIT_STEPS, noop=tuple(float(x) for x in suites.WAIT_ACTION),
+        init_states=functools.partial(suites.init_states, t.suite, t.name),
+        apply_init_state=_apply_init_state, scene_reset=_scene_reset,
+        builder=build_raw_env, mirror_images=True, evaluation_only=evaluation_only)
+
+
 def register_suites() -> list[TaskSpec]:
     suites = _import_libero()
-    out = []
-    for suite in LIBERO_SUITES:
-        for t in suites.suite_tasks(suite):
-            out.append(register_task(TaskSpec(
-                name=t.name, suite=suite, env_name=t.problem_name, robots=("Panda",),
-                instruction=t.benchmark_language.strip(),
-                paraphrases=_paraphrases(t.benchmark_language, t.instruction),
-                horizon=t.max_steps, expert=_expert(t.name), action_dim=7,
-                env_kwargs={"bddl_file_name": f"{suite}/{t.name}.bddl"},   # where LIBERO keeps it (relative)
-                success=_success, wait_steps=suites.NUM_WAIT_STEPS, noop=tuple(float(x) for x in suites.WAIT_ACTION),
-                init_states=functools.partial(suites.init_states, suite, t.name),
-                apply_init_state=_apply_init_state, scene_reset=_scene_reset,
-                builder=build_raw_env, mirror_images=True)))
-    return out
+    return [register_task(task_spec(t, suites)) for suite in LIBERO_SUITES for t in suites.suite_tasks(suite)]
 
 
 register_suites()

@@ -95,9 +95,14 @@ def make_raw_env(task: str | LiberoTask, *, image_size: int = 128, cameras: Sequ
     from uvt.sim.env import _robosuite, controller_config
 
     _robosuite()   # upright (opencv) images and quiet logs, as for every uvt env
-    from libero.libero.envs import TASK_MAPPING
-
     t = get_task(task, suite)
+    if t.package == "liberopro":   # a LIBERO-PRO scene: its own problem and object classes
+        from uvt.sim.libero.pro import task_mapping
+
+        TASK_MAPPING = task_mapping()
+    else:
+        from libero.libero.envs import TASK_MAPPING
+
     if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)) or image_size <= 0:
         raise ValueError(f"image_size must be a positive int, got {image_size!r}")
     cameras = list(cameras)

@@ -139,38 +139,45 @@ _LIBERO_PATH_MODULES = ("google_scanned_objects", "hope_objects", "turbosquid_ob
                         "articulated_objects", "site_object", "target_zones")
 
 
-def _libero_modules():
+def _libero_modules(package: str = "libero.libero"):
     """LIBERO's modules that resolve asset paths from module globals at construction time: the object
-    classes (``absolute_path / "assets/..."``) and the BDDL base env (``DIR_PATH/../assets/<scene>``)."""
+    classes (``absolute_path / "assets/..."``) and the BDDL base env (``DIR_PATH/../assets/<scene>``).
+    ``package="liberopro.liberopro"``: LIBERO-PRO's copies of them."""
     import importlib
 
     from uvt.sim.libero.assets import ensure_libero
 
     ensure_libero()   # before LIBERO's first import: it picks its config file then
-    mods = [importlib.import_module(f"libero.libero.envs.objects.{m}") for m in _LIBERO_PATH_MODULES]
-    return mods, importlib.import_module("libero.libero.envs.bddl_base_domain")
+    mods = [importlib.import_module(f"{package}.envs.objects.{m}") for m in _LIBERO_PATH_MODULES]
+    return mods, importlib.import_module(f"{package}.envs.bddl_base_domain")
 
 
-_ORIG_PATHS: dict | None = None
+def _path_modules() -> list:
+    """``_libero_modules()`` of LIBERO, and of LIBERO-PRO once it is set up (``uvt.sim.libero.pro``)."""
+    import sys
+
+    packages = ["libero.libero"] + (["liberopro.liberopro"] if "liberopro.liberopro.envs" in sys.modules else [])
+    return [_libero_modules(p) for p in packages]
 
 
-def _current_libero_root() -> Path:
-    mods, _ = _libero_modules()
-    return Path(str(mods[0].absolute_path))
+def _libero_paths() -> dict:
+    """The asset-path globals in force now: {(module, attribute): value}."""
+    out = {}
+    for mods, bbd in _path_modules():
+        out.update({(m, "absolute_path"): m.absolute_path for m in mods})
+        out[(bbd, "DIR_PATH")] = bbd.DIR_PATH
+    return out
 
 
 def _set_libero_root(root: Path) -> None:
-    """Make LIBERO read ``root / "assets"`` for envs built from now on, in this process only."""
-    global _ORIG_PATHS
-    mods, bbd = _libero_modules()
-    if _ORIG_PATHS is None:
-        _ORIG_PATHS = {"objects": {m.__name__: m.absolute_path for m in mods}, "dir_path": bbd.DIR_PATH}
+    """Make LIBERO (and LIBERO-PRO) read ``root / "assets"`` for envs built from now on, in this process only."""
     import pathlib
 
-    for m in mods:
-        m.absolute_path = pathlib.Path(root)
-    # bddl_base_domain joins DIR_PATH + "../assets" and normalizes it lexically (os.path.abspath).
-    bbd.DIR_PATH = str(Path(root) / "envs")
+    for mods, bbd in _path_modules():
+        for m in mods:
+            m.absolute_path = pathlib.Path(root)
+        # bddl_base_domain joins DIR_PATH + "../assets" and normalizes it lexically (os.path.abspath).
+        bbd.DIR_PATH = str(Path(root) / "envs")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -660,7 +667,7 @@ def build_lite_assets(settings: LiteSettings = LiteSettings(), *, cache_root: st
 # Pointing the current process at a lite tree, and back
 # ------------------------------------------------------------------------------------------------
 _ACTIVE: LiteAssets | None = None
-_SAVED: tuple[Path, str] | None = None
+_SAVED: tuple[dict, str] | None = None   # the asset-path globals and robosuite root to restore
 
 
 def active() -> LiteAssets | None:
@@ -677,7 +684,7 @@ def activate(assets: LiteAssets) -> None:
     import robosuite.models
 
     if _ACTIVE is None:
-        _SAVED = (_current_libero_root(), robosuite.models.assets_root)
+        _SAVED = (_libero_paths(), robosuite.models.assets_root)
         _RS_ORIG_ROOT = robosuite.models.assets_root
     _set_libero_root(assets.libero_root)
     # robosuite reads models.assets_root at call time (mjcf_utils.xml_path_completion).
@@ -692,8 +699,9 @@ def deactivate() -> None:
         return
     import robosuite.models
 
-    libero_root, rs_root = _SAVED
-    _set_libero_root(libero_root)
+    paths, rs_root = _SAVED
+    for (module, attr), value in paths.items():
+        setattr(module, attr, value)
     robosuite.models.assets_root = rs_root
     _ACTIVE, _SAVED = None, None
 

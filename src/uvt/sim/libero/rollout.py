@@ -36,11 +36,13 @@ class RawHolder:
 
 
 def expert_class(task: str):
+    """The expert class of a task (of a LIBERO-PRO task: its base task's; it reads the perturbed goal)."""
     from uvt.sim.libero.experts import EXPERTS
 
-    if task not in EXPERTS:
+    name = get_task(task).benchmark_name or get_task(task).name
+    if name not in EXPERTS:
         raise KeyError(f"no scripted expert for LIBERO task {task!r}; covered: {sorted(EXPERTS)}")
-    module, _, cls = EXPERTS[task].partition(":")
+    module, _, cls = EXPERTS[name].partition(":")
     return getattr(importlib.import_module(module), cls)
 
 
