@@ -171,6 +171,7 @@ def main(argv=None) -> None:
                     done[(name, i)] = rec
             finally:
                 raw.close()
+        done.update({k: v for k, v in _load(log).items() if k not in done})   # other processes' episodes too
         row = summarise(task, [done[(name, i)] for i in range(args.episodes)])
         # the table holds every covered task whose episodes are all in the log, not just this run's
         rows = [summarise(get_task(n), [done[(n, i)] for i in range(args.episodes)]) for n in covered

@@ -136,7 +136,7 @@ class PickPlaceExpert(LiberoExpert):
     # -- grasp choice --------------------------------------------------------------------------
     def rim_grasp(self) -> bool:
         """Held by the rim: bowls, and plates (too wide to close around)."""
-        return any(k in self.raw.objects_dict[self.obj].category_name for k in ("bowl", "plate"))
+        return any(k in self.raw.objects_dict[self.obj].category_name for k in ("bowl", "plate", "mug"))
 
     def choose_grasp(self) -> None:
         """Grasp point in the object's frame (``grasp_local``) and gripper yaw (``yaw``), chosen so that
@@ -342,8 +342,11 @@ class TurnOnStoveExpert(PickPlaceExpert):
     """Grasp the stove knob's ridge across its width and turn the hand (and knob) counter-clockwise
     about the knob's axis until the knob is past LIBERO's "on" angle (0.5 rad)."""
 
+    stove: str | None = None   # the stove fixture; None: the goal's first conjunct's
+
     def plan(self) -> None:
-        self.stove = self.goal()[0][1]
+        if self.stove is None:
+            self.stove = self.goal()[0][1]
         self.obj, self.target, self.relation = self.stove, None, None   # approach clears the stove's top
         r = self.rng
         self.gain = r.uniform(1.2, 1.8)
@@ -496,9 +499,93 @@ class OpenDrawerExpert(LiberoExpert):
         return self.compose([self.move(self.back_to, self.target_rot, 0.5)], [OPEN])
 
 
+class CloseDrawerExpert(OpenDrawerExpert):
+    """Push an open drawer shut with the closed fingers on its handle bar, then along the slide until
+    LIBERO's "closed" (the slide past its closed end). The hand comes down in front of the bar,
+    top-down but pitched 35-45 degrees about the bar so that the fingertips lead: upright, the hand's
+    body (3.5 cm ahead of the fingers, from 3.7 cm above their tips) meets the cabinet's face above a
+    bottom drawer 3 cm before the drawer is in; pointing into the drawer, a bottom drawer's handle is
+    out of the arm's reach with the hand level above the table."""
+
+    CLOSED_AT = 0.0   # LIBERO's is_close (white and wooden cabinets): slide qpos above this
+
+    def plan(self) -> None:
+        from scipy.spatial.transform import Rotation
+
+        if self.drawer is None:
+            self.drawer = next(g[1] for g in self.goal() if g[0] == "close")
+        r = self.rng
+        self.gain = r.uniform(1.2, 1.8)
+        self.speed = r.uniform(0.8, 1.0)
+        self.standoff = r.uniform(0.04, 0.06)       # in front of the contact point before pushing
+        self.hover = r.uniform(0.06, 0.09)
+        self.push_dz = r.uniform(-0.004, 0.004)
+        self.push_along = r.uniform(-0.02, 0.02)
+        self.push_speed = r.uniform(0.4, 0.6)
+        pitch = r.uniform(0.6, 0.8)
+        m = self.sim.model
+        self.slide = m.joint_name2id(self.raw.object_sites_dict[self.drawer].joints[0])
+        self.pull_dir = -np.array(self.sim.data.xaxis[self.slide])   # opening lowers the slide's qpos
+        body = int(m.jnt_bodyid[self.slide])
+        boxes = [G.geoms_aabb(self.sim, [g]) for g in G.collision_geoms(m, body)]
+        lo, hi = max(boxes, key=lambda b: float(np.dot(0.5 * (b[0] + b[1]), self.pull_dir)))
+        along = np.cross(self.pull_dir, Z)
+        closing = float(np.arctan2(along[1], along[0]))   # fingers side by side along the bar
+        now = float(np.clip(yaw_of(self.eef_rot()) - np.pi / 2, -1.2, 1.2))
+        upright = self.top_down(nearest_symmetric(closing - np.pi / 2, now, np.pi))
+        options = [Rotation.from_rotvec(sg * pitch * along).as_matrix() @ upright for sg in (1.0, -1.0)]
+        self.target_rot = max(options, key=lambda R: float(R[:, 2] @ -self.pull_dir))   # fingertips lead
+        tip = FINGER_BELOW_SITE * self.target_rot[:, 2]   # grip site -> fingertips
+        front = float(np.abs(0.5 * (hi - lo)) @ np.abs(self.pull_dir))   # bar centre to its front face
+        self.handle_body = body
+        self.contact_offset = 0.5 * (lo + hi) - np.array(self.sim.data.xpos[body]) + self.push_along * along \
+            + (front + 0.012) * self.pull_dir + self.push_dz * Z - tip
+        self.script = [self.hover_front, self.descend_front, self.push, self.back_off]
+
+    def contact_point(self) -> np.ndarray:
+        return np.array(self.sim.data.xpos[self.handle_body]) + self.contact_offset
+
+    def hover_front(self) -> np.ndarray:
+        target = self.contact_point() + self.standoff * self.pull_dir + self.hover * Z
+        if self.entering():   # fingertips 3 cm over what lies on the way, the open drawer's walls included
+            self.safe_z = max(target[2], self.clear_height(self.eef_pos(), target, 0.1, (), stop_short=0.03)
+                              + FINGER_BELOW_SITE + 0.03)
+        a = self.move(target, self.target_rot, self.speed, safe_z=self.safe_z)
+        if (self.reached(target, 0.012) and self.rot_error() < 0.1) or self.phase_t > 90:
+            self.advance()
+        return self.compose([a], [CLOSE])
+
+    def descend_front(self) -> np.ndarray:
+        g = self.contact_point() + self.standoff * self.pull_dir
+        a = self.move(g, self.target_rot, 0.6, gain=1.0)
+        if self.reached(g, 0.008) or self.stalled() or self.phase_t > 40:
+            self.advance()
+        return self.compose([a], [CLOSE])
+
+    def push(self) -> np.ndarray:
+        # lead the contact point by a few cm into the drawer: the damped drawer follows the hand
+        target = self.contact_point() - 0.04 * self.pull_dir
+        a = self.move(target, self.target_rot, self.push_speed, gain=1.0)
+        if self.slide_qpos() > self.CLOSED_AT + 0.002 or self.phase_t > 90:
+            self.back_to = self.eef_pos() + self.rng.uniform(0.04, 0.06) * self.pull_dir + 0.05 * Z
+            self.advance()
+        return self.compose([a], [CLOSE])
+
+
 GOAL_PICK_PLACE = ("push_the_plate_to_the_front_of_the_stove", "put_the_bowl_on_the_stove",
                    "put_the_bowl_on_top_of_the_cabinet", "put_the_bowl_on_the_plate",
                    "put_the_cream_cheese_in_the_bowl", "put_the_wine_bottle_on_top_of_the_cabinet")
+# libero_10 tasks the goal-sequence expert (uvt.sim.libero.compose) covers; docs/libero.md says why the others are not
+LONG_COVERED = (
+    "LIVING_ROOM_SCENE2_put_both_the_alphabet_soup_and_the_tomato_sauce_in_the_basket",
+    "LIVING_ROOM_SCENE2_put_both_the_cream_cheese_box_and_the_butter_in_the_basket",
+    "KITCHEN_SCENE3_turn_on_the_stove_and_put_the_moka_pot_on_it",
+    "KITCHEN_SCENE4_put_the_black_bowl_in_the_bottom_drawer_of_the_cabinet_and_close_it",
+    "LIVING_ROOM_SCENE5_put_the_white_mug_on_the_left_plate_and_put_the_yellow_and_white_mug_on_the_right_plate",
+    "LIVING_ROOM_SCENE6_put_the_white_mug_on_the_plate_and_put_the_chocolate_pudding_to_the_right_of_the_plate",
+    "LIVING_ROOM_SCENE1_put_both_the_alphabet_soup_and_the_cream_cheese_box_in_the_basket",
+    "STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_back_compartment_of_the_caddy",
+)
 
 
 def _registry() -> dict[str, str]:
@@ -507,6 +594,7 @@ def _registry() -> dict[str, str]:
     out = {name: f"{__name__}:PickPlaceExpert" for suite in ("libero_spatial", "libero_object")
            for name in task_names(suite)}
     out.update({name: f"{__name__}:PickPlaceExpert" for name in GOAL_PICK_PLACE})
+    out.update({name: "uvt.sim.libero.compose:GoalSequenceExpert" for name in LONG_COVERED})
     out["turn_on_the_stove"] = f"{__name__}:TurnOnStoveExpert"
     out["open_the_middle_drawer_of_the_cabinet"] = f"{__name__}:OpenDrawerExpert"
     return out
