@@ -102,3 +102,13 @@ def test_expert_succeeds_on_seeded_episodes(task):
     finally:
         raw.close()
     assert sum(r.success for r in results) >= 4, [(r.seed, r.success, r.steps) for r in results]
+
+
+def test_the_libero_10_data_config_lists_exactly_the_covered_tasks():
+    from pathlib import Path
+
+    import yaml
+
+    cfg = yaml.safe_load((Path(__file__).resolve().parents[2] / "conf/data/libero_10.yaml").read_text())
+    long = suites.task_names("libero_10")
+    assert cfg["tasks"] == [n for n in long if n in EXPERTS]   # benchmark order, collectable
