@@ -5,40 +5,20 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Sampler
+from torch.utils.data import DataLoader
 
 from uvt.data.artifacts import load_codes, load_targets
 from uvt.data.dataset import FORMATS, ChunkDataset, DemoSet, load_demos, norm_stats
 from uvt.data.keymap import make_key_map
+from uvt.data.resumable import ResumableLoader, SeededSampler
 
 log = logging.getLogger(__name__)
-
-
-class SeededSampler(Sampler):
-    """Yields ``(index, epoch)``: a permutation drawn from (seed, epoch) when shuffling, else 0..n-1.
-    Lightning calls ``set_epoch`` before each epoch; used on its own, each ``iter`` moves to the next
-    epoch. Either way the same seed gives the same batches."""
-
-    def __init__(self, n: int, seed: int, shuffle: bool):
-        self.n, self.seed, self.shuffle, self.epoch = n, seed, shuffle, 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
-
-    def __len__(self) -> int:
-        return self.n
-
-    def __iter__(self) -> Iterator[tuple[int, int]]:
-        epoch = self.epoch
-        self.epoch += 1
-        order = np.random.default_rng((self.seed, epoch)).permutation(self.n) if self.shuffle else np.arange(self.n)
-        return iter([(int(i), epoch) for i in order])
 
 
 class DemoDataModule(L.LightningDataModule):
@@ -133,8 +113,11 @@ class DemoDataModule(L.LightningDataModule):
                           generator=torch.Generator().manual_seed(self.seed))
 
     def train_dataloader(self) -> DataLoader:
+        """A ``ResumableLoader``: a resumed fit continues the epoch where its checkpoint left it."""
         self._require_setup()
-        return self._loader(self.train_dataset, shuffle=True)
+        return ResumableLoader(self.train_dataset, batch_size=self.batch_size, seed=self.seed,
+                               sampler=SeededSampler(len(self.train_dataset), self.seed, shuffle=True),
+                               num_workers=self.num_workers, generator=torch.Generator().manual_seed(self.seed))
 
     def val_dataloader(self) -> DataLoader:
         self._require_setup()

@@ -7,7 +7,9 @@ from dataclasses import dataclass
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
+from torch.utils.data import BatchSampler, DataLoader, Dataset, SequentialSampler
+
+from uvt.data.resumable import ResumableLoader, ShuffledBatches
 
 
 class PairedDataError(ValueError):
@@ -150,10 +152,12 @@ class PairedTensorDataset(Dataset):
 
 def batch_loader(pairs: PairedChunks, batch_size: int, shuffle: bool, seed: int = 0,
                  drop_last: bool = False) -> DataLoader:
+    """Whole-batch loader; shuffled, it is a ``ResumableLoader`` (a resumed fit continues its epoch)."""
     ds = PairedTensorDataset(pairs)
-    gen = torch.Generator().manual_seed(seed)
-    base = RandomSampler(ds, generator=gen) if shuffle else SequentialSampler(ds)
-    return DataLoader(ds, batch_size=None, sampler=BatchSampler(base, batch_size, drop_last=drop_last))
+    if shuffle:
+        return ResumableLoader(ds, batch_size=None, seed=seed,
+                               sampler=ShuffledBatches(len(ds), batch_size, drop_last=drop_last, seed=seed))
+    return DataLoader(ds, batch_size=None, sampler=BatchSampler(SequentialSampler(ds), batch_size, drop_last=drop_last))
 
 
 class PairedDataModule(L.LightningDataModule):
