@@ -10,15 +10,8 @@ import pytest
 import torch
 from torch.utils.data import Dataset
 
-from uvt.core.resume import (
-    AtomicCheckpointIO,
-    TrainingStreams,
-    forget_resumes,
-    read_resumes,
-    record_resume,
-    rng_state,
-    set_rng_state,
-)
+from uvt.core.resume import AtomicCheckpointIO, TrainingStreams, rng_state, set_rng_state
+from uvt.core.runfiles import forget_resumes, read_resumes, record_resume
 from uvt.data.resumable import ResumableLoader, SeededSampler, ShuffledBatches
 
 N, BATCH, STEPS = 10, 3, 11          # 4 batches per epoch (the last one partial): epochs end at 4, 8

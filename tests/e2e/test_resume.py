@@ -1,10 +1,14 @@
 """Kill and resume through ``train.py``, as a user does it: a policy run SIGKILLed after a checkpoint
 continues to the same final step with its optimiser, schedule, callback, CSV log and wandb run; a
-stage killed in the middle of its build is rebuilt complete on the next run. See docs/logging.md."""
+run SIGKILLed at an arbitrary step, of the policy (both heads), the LAM or the MVAE, and resumed (twice)
+ends bit for bit where the uninterrupted run ends, and its record says from which steps it resumed.
+See docs/logging.md#resume."""
 
 import csv
 import json
 import os
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -154,31 +158,165 @@ def test_killed_policy_run_resumes_where_it_stopped(smoke_cache, tmp_path):
     assert f"wandb run {run_id}" in text and "continuing it" in text
 
 
-def test_stage_killed_mid_build_is_rebuilt_complete(tmp_path):
-    """A pipeline-level kill during the mvae stage (tests/test_cache.py covers the cache alone)."""
-    cache = tmp_path / "cache"
-    env = _env(tmp_path, cache)
-    cmd = _cmd(tmp_path / "out", "+experiment=mvae_synthetic", "num_threads=1", "mvae.max_steps=100",
-               "mvae.val_every=10", "mvae.synthetic.num_demos=12", "mvae.synthetic.steps=20",
-               "trainer.enable_progress_bar=false")
-    log1 = tmp_path / "first.log"
-    with open(log1, "w") as f:
-        proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=f, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-        # mid-way: the first best-so-far checkpoint exists inside the build's temporary directory
-        _kill_when(proc, lambda: bool(list(cache.glob("mvae/.tmp-*/checkpoints/*.ckpt"))), log1)
-    assert list(cache.glob("mvae/.tmp-*")), "the killed build should have left its temporary directory"
-    assert not [p for p in (cache / "mvae").iterdir() if not p.name.startswith(".")], "no artifact may be published"
+# --- exact resume: SIGKILL at an arbitrary step, resume, compare with the uninterrupted run -----------
 
-    second = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    text = second.stdout + second.stderr
-    assert second.returncode == 0, text[-4000:]
-    assert "removed 1 partial artifact" in text
-    metrics = json.loads((tmp_path / "out" / "mvae_synthetic" / "metrics.json").read_text())
-    assert not metrics["stages"]["mvae"]["hit"] and metrics["metrics"]["mvae/steps"] == 100
-    assert not list(cache.glob("mvae/.tmp-*"))
-    art = Path(metrics["stages"]["mvae"]["path"])
+def _progress_steps(log: Path) -> list[int]:
+    """The steps of the log-line progress display (``train step N/M``) printed so far."""
+    return [int(m) for m in re.findall(r"train step (\d+)/", log.read_text(errors="replace"))]
+
+
+def _run_killed_at(cmd: list[str], env: dict, cwd: Path, log: Path, step: int) -> int:
+    """Start ``cmd`` and SIGKILL it once its progress display has passed ``step``; the last step shown."""
+    with open(log, "w") as f:
+        proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
+        _kill_when(proc, lambda: bool(_progress_steps(log)) and _progress_steps(log)[-1] >= step, log)
+    return _progress_steps(log)[-1]
+
+
+def _run(cmd: list[str], env: dict, cwd: Path, log: Path) -> str:
+    res = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         timeout=600)
+    log.write_text(res.stdout)
+    assert res.returncode == 0, res.stdout[-4000:]
+    return res.stdout
+
+
+def _kill_twice_then_finish(cmd, env, cwd: Path, kills: tuple[int, int]) -> list[str]:
+    """Run ``cmd`` killed past ``kills[0]``, again (it resumes) killed past ``kills[1]``, then to the end."""
+    logs = []
+    for i, step in enumerate(kills):
+        shown = _run_killed_at(cmd, env, cwd, cwd / f"killed{i}.log", step)
+        assert shown >= step
+        logs.append((cwd / f"killed{i}.log").read_text())
+    logs.append(_run(cmd, env, cwd, cwd / "finished.log"))
+    return logs
+
+
+def _same_state_dicts(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def _recorded_resumes(run_dir: Path, stage: str) -> list[int]:
+    """The resume steps of ``stage`` in the run's status.json and metrics.json (they must agree)."""
+    status = json.loads((run_dir / "status.json").read_text())
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert status["resumes"] == metrics["resumes"] and metrics["resumed"] is bool(metrics["resumes"])
+    assert {r["stage"] for r in status["resumes"]} <= {stage}
+    return [r["from_step"] for r in status["resumes"]]
+
+
+EXACT = ("+experiment=smoke", "num_threads=1", "policy.max_steps=30", "policy.ckpt_every=10", "policy.val_every=10",
+         "eval=none", "logger.progress=log", "logger.progress_every_n_steps=1")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("head", ["flow_matching", "regression"])
+def test_policy_killed_at_any_step_ends_where_the_uninterrupted_run_ends(smoke_cache, tmp_path, head):
+    """Killed at step >= 13 (checkpoint 10, whose validation the resume does not redo), resumed, killed
+    again at step >= 24, resumed: the same weights, validation metrics and CSV log as one straight run."""
+    env = _env(tmp_path, smoke_cache)
+    out = tmp_path / "out"
+    ref = _cmd(out, *EXACT, f"head={head}", "run_name=ref")
+    _run(ref, env, tmp_path, tmp_path / "ref.log")
+    cmd = _cmd(out, *EXACT, f"head={head}", "run_name=killed")
+    logs = _kill_twice_then_finish(cmd, env, tmp_path, (13, 24))
+    assert "resuming the policy from" in logs[1] and "resuming the policy from" in logs[2]
+    assert "not resumable" not in logs[1] + logs[2]       # Lightning's warning for a loader without state
+
+    a, b = out / "ref", out / "killed"
+    assert _recorded_resumes(b, "policy") == [10, 20]
+    assert _recorded_resumes(a, "policy") == []
+    ma = json.loads((a / "metrics.json").read_text())["metrics"]
+    mb = json.loads((b / "metrics.json").read_text())["metrics"]
+    val = {k: v for k, v in ma.items() if k.startswith("policy/val/")}
+    assert val and val == {k: v for k, v in mb.items() if k.startswith("policy/val/")}
+    assert mb["policy/resumed_from_step"] == 20 and "policy/resumed_from_step" not in ma
+    fa = torch.load(a / "policy.ckpt", map_location="cpu", weights_only=False)
+    fb = torch.load(b / "policy.ckpt", map_location="cpu", weights_only=False)
+    _same_state_dicts(fa["state_dict"], fb["state_dict"])
+    # every logged value too: the CSV log of the killed run is the uninterrupted run's, row for row
+    assert (a / "logs" / "metrics.csv").read_text() == (b / "logs" / "metrics.csv").read_text()
+
+
+def _upstream_cache(smoke_cache: Path, tmp: Path, name: str) -> Path:
+    """A cache holding the smoke demos only (each run below builds its own LAM from them)."""
+    cache = tmp / name
+    shutil.copytree(smoke_cache / "demos", cache / "demos")
+    return cache
+
+
+LAM = ("+experiment=smoke", "num_threads=1", "run_until=lam", "lam.max_steps=40")
+
+
+@pytest.mark.slow
+def test_lam_killed_at_any_step_resumes_in_its_work_dir_and_ends_the_same(smoke_cache, tmp_path):
+    """The LAM stage keeps its checkpoints (every 2 of 40 steps) in the cache's work directory: killed
+    twice at arbitrary steps, it continues there, publishes nothing until done, and ends as the
+    uninterrupted build does (weights, metrics, CSV log)."""
+    ref_cache, cache = _upstream_cache(smoke_cache, tmp_path, "ref_cache"), _upstream_cache(smoke_cache, tmp_path, "c")
+    _run(_cmd(tmp_path / "ref_out", *LAM, "run_name=ref"), _env(tmp_path, ref_cache), tmp_path, tmp_path / "ref.log")
+    env, cmd = _env(tmp_path, cache), _cmd(tmp_path / "out", *LAM, "run_name=killed")
+    shown = _run_killed_at(cmd, env, tmp_path, tmp_path / "killed0.log", 13)
+    assert shown < 40
+    work = list(cache.glob("lam/.work-*"))
+    assert len(work) == 1 and (work[0] / "checkpoints" / "last.ckpt").is_file()
+    assert not [p for p in (cache / "lam").iterdir() if not p.name.startswith(".")], "no artifact may be published"
+    _run_killed_at(cmd, env, tmp_path, tmp_path / "killed1.log", 27)
+    text = _run(cmd, env, tmp_path, tmp_path / "finished.log")
+    assert "resuming the LAM from" in text and not list(cache.glob("lam/.work-*"))
+
+    steps = _recorded_resumes(tmp_path / "out" / "killed", "lam")
+    assert len(steps) == 2 and 0 < steps[0] < steps[1] < 40 and all(s % 2 == 0 for s in steps), steps
+    (ra,), (rb,) = list(ref_cache.glob("lam/[!.]*")), list(cache.glob("lam/[!.]*"))
+    assert not (rb / "checkpoints").exists()
+    _same_state_dicts(torch.load(ra / "lam.pt", weights_only=True)["state_dict"],
+                      torch.load(rb / "lam.pt", weights_only=True)["state_dict"])
+    drop = ("train_seconds", "train_steps_per_s", "resumed_from_step")
+    qa, qb = (json.loads((r / "lam_metrics.json").read_text()) for r in (ra, rb))
+    assert qb["resumed_from_step"] == steps[-1]
+    assert {k: v for k, v in qa.items() if k not in drop} == {k: v for k, v in qb.items() if k not in drop}
+
+    def rows(r: Path) -> list[dict]:
+        with open(r / "logs" / "version_0" / "metrics.csv", newline="") as f:
+            return [{k: v for k, v in row.items() if not k.startswith(tuple(f"lam_final/{d}" for d in drop))}
+                    for row in csv.DictReader(f)]
+
+    assert rows(ra) == rows(rb)
+
+
+MVAE = ("+experiment=mvae_synthetic", "num_threads=1", "mvae.max_steps=1000", "mvae.val_every=100",
+        "mvae.synthetic.num_demos=12", "mvae.synthetic.steps=20", "logger.progress=log")
+
+
+@pytest.mark.slow
+def test_mvae_killed_at_any_step_resumes_in_its_work_dir_and_ends_the_same(tmp_path):
+    """The MVAE stage (checkpoints every 50 of 1000 steps, in the cache's work dir): killed twice at
+    arbitrary steps, it publishes nothing until done and ends with the uninterrupted build's weights,
+    best checkpoint and metrics."""
+    _run(_cmd(tmp_path / "ref_out", *MVAE, "run_name=ref"), _env(tmp_path, tmp_path / "ref_cache"), tmp_path,
+         tmp_path / "ref.log")
+    cache = tmp_path / "cache"
+    env, cmd = _env(tmp_path, cache), _cmd(tmp_path / "out", *MVAE, "run_name=killed")
+    _run_killed_at(cmd, env, tmp_path, tmp_path / "killed0.log", 330)
+    assert len(list(cache.glob("mvae/.work-*/resume/last.ckpt"))) == 1
+    assert not [p for p in (cache / "mvae").iterdir() if not p.name.startswith(".")], "no artifact may be published"
+    _run_killed_at(cmd, env, tmp_path, tmp_path / "killed1.log", 720)
+    text = _run(cmd, env, tmp_path, tmp_path / "finished.log")
+    assert "resuming the MVAE from" in text and not list(cache.glob("mvae/.work-*"))
+
+    steps = _recorded_resumes(tmp_path / "out" / "killed", "mvae")
+    assert len(steps) == 2 and 0 < steps[0] < steps[1] < 1000 and all(s % 50 == 0 for s in steps), steps
+    (ra,), (rb,) = list((tmp_path / "ref_cache").glob("mvae/[!.]*")), list(cache.glob("mvae/[!.]*"))
+    assert not (rb / "checkpoints").exists() and not (rb / "resume").exists()
+    _same_state_dicts(torch.load(ra / "mvae.pt", weights_only=True)["state_dict"],
+                      torch.load(rb / "mvae.pt", weights_only=True)["state_dict"])
+    drop = ("train_seconds", "resumed_from_step")
+    qa, qb = (json.loads((r / "stage_metrics.json").read_text()) for r in (ra, rb))
+    assert qb["resumed_from_step"] == steps[-1] and qa["steps"] == 1000
+    assert {k: v for k, v in qa.items() if k not in drop} == {k: v for k, v in qb.items() if k not in drop}
     from uvt.mvae.artifact import load_artifact
 
-    load_artifact(art)
-    assert (art / "meta.json").is_file() and (art / "stage_metrics.json").is_file()
+    load_artifact(rb)
+    assert (rb / "meta.json").is_file()

@@ -15,17 +15,15 @@ Used by every stage that trains (LAM, MVAE, policy). ``TrainingStreams`` is a Li
   loader that continues its epoch from there).
 
 ``AtomicCheckpointIO`` makes every checkpoint write a rename, so a kill while ``last.ckpt`` is being
-(re)written leaves the previous one intact. ``record_resume`` / ``read_resumes`` keep the job's list
-of resumes (``<run dir>/resumes.json``) that ``metrics.json`` and ``status.json`` report.
+(re)written leaves the previous one intact. Each resume is appended to the job's list of resumes
+(``uvt.core.runfiles.record_resume``) that ``metrics.json`` and ``status.json`` report.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import random
-from pathlib import Path
 from typing import Any
 
 import lightning as L
@@ -33,12 +31,10 @@ import numpy as np
 import torch
 from lightning.fabric.plugins import TorchCheckpointIO
 
-from uvt.core.fileio import atomic_path, write_text_atomic
+from uvt.core.fileio import atomic_path
+from uvt.core.runfiles import record_resume
 
 log = logging.getLogger(__name__)
-
-RESUMES_FILE = "resumes.json"     # in the run directory: [{"stage", "from_step"}, ...], one per resume
-
 
 def rng_state() -> dict[str, Any]:
     """Every global RNG stream a training step can draw from (CUDA: one state per device)."""
@@ -78,9 +74,12 @@ class TrainingStreams(L.Callback):
     """The RNG streams and the epoch position of a fit, in its checkpoints (see the module doc).
     Put it first in the callback list: its end-of-batch capture must precede the other callbacks."""
 
-    def __init__(self) -> None:
+    def __init__(self, record_to: tuple[str | os.PathLike, str] | None = None) -> None:
+        """``record_to=(run_dir, stage)``: a resume is appended to ``<run_dir>/resumes.json`` as soon as
+        the checkpoint is loaded (so a job killed again still reports it)."""
         self._between: dict[str, Any] | None = None   # the streams captured at the last batch end
         self.resumed_from: int | None = None          # the global step of the checkpoint this fit resumed
+        self.record_to = record_to
 
     @property
     def state_key(self) -> str:
@@ -105,6 +104,9 @@ class TrainingStreams(L.Callback):
 
     def on_load_checkpoint(self, trainer, pl_module, checkpoint: dict[str, Any]) -> None:
         self.resumed_from = int(checkpoint.get("global_step", 0))
+        if self.record_to is not None and trainer.is_global_zero:
+            record_resume(self.record_to[0], self.record_to[1], self.resumed_from)
+        log.info("resumed at step %d: RNG streams and the loader position restored", self.resumed_from)
 
 
 def _train_loaders(trainer) -> list:
@@ -123,37 +125,17 @@ class AtomicCheckpointIO(TorchCheckpointIO):
             super().save_checkpoint(checkpoint, tmp, storage_options)
 
 
-def checkpoint_step(path: str | os.PathLike) -> int:
-    """The global step a Lightning checkpoint was written at."""
-    return int(torch.load(path, map_location="cpu", weights_only=False).get("global_step", 0))
+def with_atomic_checkpoints(trainer_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``trainer_kwargs`` with ``AtomicCheckpointIO`` among its plugins, unless they name a checkpoint
+    IO already or the strategy shards its checkpoints (FSDP writes them itself)."""
+    from lightning.fabric.plugins import CheckpointIO
+    from lightning.pytorch.strategies import FSDPStrategy
 
-
-def record_resume(run_dir: str | os.PathLike, stage: str, from_step: int) -> None:
-    """Append one resume to ``<run dir>/resumes.json`` (atomically: a kill keeps the old list)."""
-    entries = [*read_resumes(run_dir), {"stage": str(stage), "from_step": int(from_step)}]
-    write_text_atomic(Path(run_dir) / RESUMES_FILE, json.dumps(entries, indent=2) + "\n")
-
-
-def read_resumes(run_dir: str | os.PathLike) -> list[dict[str, Any]]:
-    """The resumes recorded for the job in ``run_dir`` (empty when none)."""
-    p = Path(run_dir) / RESUMES_FILE
-    if not p.is_file():
-        return []
-    try:
-        entries = json.loads(p.read_text())
-    except json.JSONDecodeError:
-        log.warning("%s is not valid JSON: ignoring it", p)
-        return []
-    return [{"stage": str(e["stage"]), "from_step": int(e["from_step"])} for e in entries]
-
-
-def forget_resumes(run_dir: str | os.PathLike, stage: str | None = None) -> None:
-    """Drop the recorded resumes of ``stage`` (all of them with None): its work starts over."""
-    p = Path(run_dir) / RESUMES_FILE
-    if not p.is_file():
-        return
-    keep = [e for e in read_resumes(run_dir) if stage is not None and e["stage"] != stage]
-    if keep:
-        write_text_atomic(p, json.dumps(keep, indent=2) + "\n")
-    else:
-        p.unlink()
+    kw = dict(trainer_kwargs)
+    plugins = kw.get("plugins") or []
+    plugins = list(plugins) if isinstance(plugins, (list, tuple)) else [plugins]
+    strategy = kw.get("strategy")
+    fsdp = isinstance(strategy, FSDPStrategy) or (isinstance(strategy, str) and strategy.startswith("fsdp"))
+    if not fsdp and not any(isinstance(p, CheckpointIO) for p in plugins):
+        kw["plugins"] = [*plugins, AtomicCheckpointIO()]
+    return kw

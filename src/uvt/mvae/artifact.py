@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +18,7 @@ import numpy as np
 import torch
 
 from uvt.core.progress import progress_bar
+from uvt.core.resume import TrainingStreams, with_atomic_checkpoints
 from uvt.data.normalize import quantile_stats
 from uvt.mvae.data import PairedChunks, PairedDataModule, batch_loader
 from uvt.mvae.model import MVAE
@@ -24,6 +26,7 @@ from uvt.mvae.module import MVAEModule
 
 log = logging.getLogger(__name__)
 CKPT = "mvae.pt"
+RESUME_DIR = "resume"      # last.ckpt while training (the caller removes it with checkpoints/)
 
 
 @dataclass
@@ -48,12 +51,16 @@ class MVAEArtifact:
 def train_mvae(train: PairedChunks, val: PairedChunks, model_cfg: dict, loss_cfg: dict, optim_cfg: dict,
                *, batch_size: int, max_steps: int, out_dir: str | Path, seed: int,
                trainer_kwargs: dict | None = None, val_every: int = 500,
-               action_stats: dict | None = None) -> tuple[MVAEModule, dict]:
+               action_stats: dict | None = None, ckpt_every: int | None = None,
+               record_resume_to: tuple | None = None) -> tuple[MVAEModule, dict]:
     """Fit the MVAE; keep the checkpoint with the best validation action L1 (as the release does).
 
     ``action_stats`` ({q01, q99}) should be the dataset's own statistics, so that the MVAE decoder and
     the policy that inherits it normalise actions identically; by default they are computed from
-    the training chunks."""
+    the training chunks. ``ckpt_every``: keep ``<out_dir>/resume/last.ckpt`` (the full training state,
+    ``uvt.core.resume``) every that many steps, and continue from it when a call on the same
+    ``out_dir`` finds it: the result is the uninterrupted fit's. ``record_resume_to``: ``(run_dir,
+    stage)`` where the resume is recorded."""
     out_dir = Path(out_dir)
     L.seed_everything(seed, workers=True, verbose=False)
     if action_stats is None:
@@ -63,6 +70,11 @@ def train_mvae(train: PairedChunks, val: PairedChunks, model_cfg: dict, loss_cfg
                  "num_tokens": train.num_tokens, "codebook_size": train.codebook_size}
     module = MVAEModule(model_cfg, action_stats, loss_cfg, {**optim_cfg, "max_steps": max_steps})
     dm = PairedDataModule(train, val, batch_size=batch_size, seed=seed)
+    last = out_dir / RESUME_DIR / "last.ckpt"
+    ckpt_path = last if ckpt_every and last.is_file() else None
+    if ckpt_path is None:   # a fit killed before its first resume checkpoint starts over, without its files
+        for d in ("checkpoints", RESUME_DIR):
+            shutil.rmtree(out_dir / d, ignore_errors=True)
     ckpt_cb = L.pytorch.callbacks.ModelCheckpoint(dirpath=out_dir / "checkpoints", monitor="val/action_l1",
                                                   mode="min", save_top_k=1, filename="best")
     kw = {"max_steps": max_steps, "val_check_interval": None, "check_val_every_n_epoch": None,
@@ -70,12 +82,20 @@ def train_mvae(train: PairedChunks, val: PairedChunks, model_cfg: dict, loss_cfg
           "deterministic": True, "accelerator": "auto", "devices": 1, **(trainer_kwargs or {})}
     # Validate every `val_every` optimiser steps regardless of epoch length.
     kw["val_check_interval"] = kw.get("val_check_interval") or min(val_every, max_steps)
-    kw["callbacks"] = [ckpt_cb, *kw.get("callbacks", [])]
+    # TrainingStreams first: it captures the RNG streams at each batch end before any other callback.
+    streams = TrainingStreams(record_to=record_resume_to)
+    kw["callbacks"] = [streams, ckpt_cb, *kw.get("callbacks", [])]
+    if ckpt_every:
+        kw["callbacks"].append(L.pytorch.callbacks.ModelCheckpoint(
+            dirpath=out_dir / RESUME_DIR, save_last=True, save_top_k=0, every_n_train_steps=int(ckpt_every)))
+    kw = with_atomic_checkpoints(kw)
     if kw.get("enable_progress_bar", True):        # a bar on a terminal, log lines with it/s and ETA otherwise
         kw["callbacks"].append(progress_bar({}, int(max_steps)))
     trainer = L.Trainer(**kw)
     t0 = time.time()
-    trainer.fit(module, datamodule=dm)
+    if ckpt_path is not None:
+        log.info("resuming the MVAE from %s", ckpt_path)
+    trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
     seconds = time.time() - t0
     if ckpt_cb.best_model_path:
         best = torch.load(ckpt_cb.best_model_path, map_location="cpu", weights_only=True)
@@ -83,6 +103,8 @@ def train_mvae(train: PairedChunks, val: PairedChunks, model_cfg: dict, loss_cfg
     metrics = evaluate_mvae(module, val, batch_size)
     metrics.update({"train_seconds": round(seconds, 2), "steps": int(trainer.global_step),
                     "best_step_ckpt": Path(ckpt_cb.best_model_path).name if ckpt_cb.best_model_path else None})
+    if streams.resumed_from is not None:
+        metrics["resumed_from_step"] = streams.resumed_from
     return module, metrics
 
 

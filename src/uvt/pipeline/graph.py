@@ -21,7 +21,7 @@ from omegaconf import DictConfig
 from uvt.core.cache import ArtifactCache, cached_stage
 from uvt.core.config import stage_key
 from uvt.core.fileio import write_json_atomic
-from uvt.core.runfiles import METRICS_FILE
+from uvt.core.runfiles import METRICS_FILE, read_resumes
 from uvt.pipeline import trainer as T
 from uvt.pipeline.base import STAGE_ORDER, Context, Stage, StageResult
 from uvt.pipeline.checks import check_paths
@@ -131,7 +131,10 @@ def run(cfg: DictConfig) -> dict:
         "stages": {r.name: {"key": r.key, "path": str(r.path), "hit": r.hit, "seconds": round(r.seconds, 2)}
                    for r in results},
         "metrics": {f"{r.name}/{k}": v for r in results for k, v in r.metrics.items()},
+        # every resume of a training stage since this job started (uvt.core.resume; docs/logging.md)
+        "resumes": read_resumes(run_dir),
     }
+    summary["resumed"] = bool(summary["resumes"])
     if not T.is_global_zero():  # DDP ranks > 0 ran the same stages: rank 0 alone prints and writes
         return summary
     print_stage_table(results)

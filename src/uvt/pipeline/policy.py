@@ -1,9 +1,10 @@
 """The policy stage: train the VLA on the cached upstream artifacts, inside the run directory.
 
 Unlike the upstream stages it is not content-cached: it is the job itself. It resumes from
-``<run dir>/checkpoints/last.ckpt`` (optimizer, schedule, step and callback state included) when
-``resume`` allows, and leaves ``<run dir>/policy.ckpt``, the final weights that ``uvt.policy.load_policy``
-and the evaluation command read.
+``<run dir>/checkpoints/last.ckpt`` (optimizer, schedule, step, callback state, RNG streams and the
+loader's position in its epoch: ``uvt.core.resume``) when ``resume`` allows, exactly where it
+stopped, and leaves ``<run dir>/policy.ckpt``, the final weights that ``uvt.policy.load_policy`` and
+the evaluation command read.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from omegaconf import DictConfig
 
 from uvt.core.config import to_plain
 from uvt.core.progress import progress_bar
-from uvt.core.runfiles import CHECKPOINTS_DIR, FINAL_POLICY, LAST_CKPT
+from uvt.core.resume import TrainingStreams, with_atomic_checkpoints
+from uvt.core.runfiles import CHECKPOINTS_DIR, FINAL_POLICY, LAST_CKPT, forget_resumes
 from uvt.pipeline import loggers as LG
 from uvt.pipeline import trainer as T
 from uvt.pipeline.base import STAGE_ORDER, Stage
@@ -88,6 +90,8 @@ def train_policy(ctx, run_dir, key: str) -> dict:
     if resume is True and ckpt_path is None:
         raise FileNotFoundError(f"resume=true but there is no {last}; run without resume to start fresh")
 
+    if ckpt_path is None and T.is_global_zero():
+        forget_resumes(run_dir, "policy")     # earlier resumes of checkpoints just thrown away
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     dm = policy_datamodule(cfg, ctx)
     module = build_module(cfg, dm, ctx)
@@ -101,7 +105,9 @@ def train_policy(ctx, run_dir, key: str) -> dict:
     if p.get("ema_decay"):
         # Lightning's EMA of the weights; use_buffers=False keeps the normalisation statistics exact.
         extra.append(L.pytorch.callbacks.EMAWeightAveraging(decay=float(p.ema_decay), use_buffers=False))
-    kw = T.trainer_kwargs(cfg)
+    # First in the list: it captures the RNG streams at each batch end before any other callback runs.
+    streams = TrainingStreams(record_to=(run_dir, "policy"))
+    kw = with_atomic_checkpoints(T.trainer_kwargs(cfg))
     # Logging (uvt.loggers, docs/logging.md): CSV in <run dir>/logs always, wandb with logger=wandb;
     # a resumed run continues both. The progress display replaces Lightning's default bar.
     lcfg = LG.logger_config(cfg)
@@ -114,7 +120,7 @@ def train_policy(ctx, run_dir, key: str) -> dict:
     try:
         trainer = L.Trainer(**kw, max_steps=int(p.max_steps), val_check_interval=int(p.val_every),
                             check_val_every_n_epoch=None, limit_val_batches=p.get("limit_val_batches"),
-                            callbacks=[checkpoint, *extra, *logging_.callbacks], default_root_dir=str(run_dir),
+                            callbacks=[streams, checkpoint, *extra, *logging_.callbacks], default_root_dir=str(run_dir),
                             logger=logging_.loggers, num_sanity_val_steps=0, enable_model_summary=False)
         if ckpt_path:
             log.info("resuming the policy from %s", ckpt_path)
@@ -122,6 +128,8 @@ def train_policy(ctx, run_dir, key: str) -> dict:
         trainer.save_checkpoint(run_dir / FINAL)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(("val/", "eval/"))}
         metrics["steps"] = int(trainer.global_step)
+        if streams.resumed_from is not None:
+            metrics["resumed_from_step"] = streams.resumed_from
         if rollout is not None and rollout.last_eval_step is not None:
             metrics["eval_history"] = {str(k): v for k, v in sorted(rollout.history.items())}
             table = run_dir / "eval" / f"results_{rollout.last_eval_step}.md"

@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -23,6 +24,7 @@ log = logging.getLogger(__name__)
 
 # Data keys that decide what demos are collected (not how they are batched).
 DEMO_KEYS = ("suite", "tasks", "demos_per_task", "image_size", "cameras", "seed", "train_fraction")
+STAGE_CHECKPOINTS = 20     # resume checkpoints per LAM / MVAE fit (stage_ckpt_every)
 
 
 # --- demos ---------------------------------------------------------------------------------
@@ -113,13 +115,29 @@ def lam_config(cfg: DictConfig) -> dict:
     return {"lam": to_plain(cfg.lam), "frame_gap": int(cfg.data.frame_gap), "seed": upstream_seed(cfg), **_dev_run(cfg)}
 
 
-def build_lam(cfg: DictConfig, out: Path, demos_dir: Path) -> dict:
-    from uvt.lam.train import train_lam
+def stage_ckpt_every(max_steps: int) -> int:
+    """Steps between the resume checkpoints of an upstream training stage (LAM, MVAE): 20 per fit, so
+    a killed build loses at most 5 % of its steps. Not a config key: it must not change stage keys."""
+    return max(1, math.ceil(int(max_steps) / STAGE_CHECKPOINTS))
+
+
+def build_lam(cfg: DictConfig, out: Path, demos_dir: Path, run_dir: Path | None = None) -> dict:
+    """Train the LAM in the build's work dir ``out``; a build killed before continues from its last
+    checkpoint there (the stage is built with ``resumable``: the work dir outlives the kill)."""
+    import shutil
+
+    from uvt.lam.train import RESUME_DIR, resume_checkpoint, train_lam
+    from uvt.pipeline.loggers import CSVCheckpointSync, ResumableCSVLogger
 
     dm = datamodule(cfg, demos_dir, batch_size=int(cfg.lam.batch_size))
+    max_steps = int(cfg.lam.max_steps)
+    csv = ResumableCSVLogger(out, name="logs/version_0", fresh=resume_checkpoint(out) is None)
+    kw = {**trainer_kwargs(cfg, single_process=True), "logger": csv, "callbacks": [CSVCheckpointSync(csv)]}
     _, metrics = train_lam(to_plain(cfg.lam), dm.train_dataloader(), dm.val_dataloader(),
-                           max_steps=int(cfg.lam.max_steps), out_dir=out, seed=upstream_seed(cfg),
-                           trainer_kwargs=trainer_kwargs(cfg, single_process=True))
+                           max_steps=max_steps, out_dir=out, seed=upstream_seed(cfg), trainer_kwargs=kw,
+                           ckpt_every=stage_ckpt_every(max_steps),
+                           record_resume_to=(run_dir, "lam") if run_dir is not None else None)
+    shutil.rmtree(out / RESUME_DIR, ignore_errors=True)   # only needed while training
     return metrics
 
 
@@ -187,10 +205,13 @@ def _actions_dm(cfg: DictConfig, demos_dir: Path | None):
     return None if cfg.mvae.source == "synthetic" else datamodule(cfg, demos_dir, load_images=False)
 
 
-def build_mvae(cfg: DictConfig, out: Path, demos_dir: Path | None, codes_file: Path | None) -> dict:
+def build_mvae(cfg: DictConfig, out: Path, demos_dir: Path | None, codes_file: Path | None,
+               run_dir: Path | None = None) -> dict:
+    """Train the MVAE in the build's work dir ``out``, continuing a killed build's last checkpoint
+    there (like the LAM), and save the artifact."""
     import shutil
 
-    from uvt.mvae.artifact import save_artifact, train_mvae
+    from uvt.mvae.artifact import RESUME_DIR, save_artifact, train_mvae
 
     m = cfg.mvae
     dm = _actions_dm(cfg, demos_dir)
@@ -202,9 +223,11 @@ def build_mvae(cfg: DictConfig, out: Path, demos_dir: Path | None, codes_file: P
                                  batch_size=int(m.batch_size), max_steps=int(m.max_steps), out_dir=out,
                                  seed=upstream_seed(cfg), trainer_kwargs=trainer_kwargs(cfg, single_process=True),
                                  val_every=int(m.val_every),
-                                 action_stats=stats)
+                                 action_stats=stats, ckpt_every=stage_ckpt_every(int(m.max_steps)),
+                                 record_resume_to=(run_dir, "mvae") if run_dir is not None else None)
     save_artifact(out, module, metrics)
-    shutil.rmtree(out / "checkpoints", ignore_errors=True)  # Lightning's, only needed while training
+    for d in ("checkpoints", RESUME_DIR):   # Lightning's, only needed while training
+        shutil.rmtree(out / d, ignore_errors=True)
     return metrics
 
 
@@ -240,11 +263,14 @@ def _provided_demos(ctx) -> StageResult | None:
 CACHED_STAGES = (
     Stage("demos", (), demos_config, lambda c, out, key: build_demos(c.cfg, out), resumable=True,
           provided=_provided_demos),
-    Stage("lam", ("demos",), lam_config, lambda c, out, key: build_lam(c.cfg, out, c.path_of("demos"))),
+    Stage("lam", ("demos",), lam_config, lambda c, out, key: build_lam(c.cfg, out, c.path_of("demos"), c.run_dir),
+          resumable=True),
     Stage("codes", ("lam",), lam_config, lambda c, out, key: build_codes(
         c.cfg, out, c.path_of("demos"), c.path_of("lam"), c.results["lam"].metrics)),
+    # version 2: the RNG streams of its training steps no longer see the draws made between steps (a
+    # new epoch's loader iterator drew one), so that a resumed fit ends where an uninterrupted one does
     Stage("mvae", ("demos", "codes"), mvae_config, lambda c, out, key: build_mvae(
-        c.cfg, out, c.path_of("demos"), c.codes_file())),
+        c.cfg, out, c.path_of("demos"), c.codes_file(), c.run_dir), version="2", resumable=True),
     Stage("targets", ("mvae",), mvae_config, lambda c, out, key: build_targets(
         c.cfg, out, c.path_of("mvae"), c.path_of("demos"), c.codes_file())),
 )

@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from uvt.core.config import config_hash, job_config
 from uvt.core.fileio import write_text_atomic
 from uvt.core.machine import machine_info
-from uvt.core.runfiles import METRICS_FILE, STATUS_FILE, read_status
+from uvt.core.runfiles import METRICS_FILE, STATUS_FILE, forget_resumes, read_resumes, read_status
 from uvt.pipeline.trainer import is_global_zero
 from uvt.sweep.checks import check_benchmark, check_choices
 from uvt.sweep.status import (
@@ -172,14 +172,17 @@ def run_job(cfg: DictConfig, runner: Callable[[DictConfig], dict] | None = None)
 def _run_locked(cfg, runner, job: JobInfo, run_dir: Path, cfg_hash: str, conf: dict, state: JobState) -> Any:
     prev = state.status or {}
     # time of the earlier attempts this one resumes (a killed attempt recorded none); total_seconds sums them
-    resumes = prev.get("state") in (RUNNING, FAILED) and not state.changed
-    earlier = float(prev.get("total_seconds", prev.get("seconds")) or 0.0) if resumes else 0.0
+    continues = prev.get("state") in (RUNNING, FAILED) and not state.changed
+    earlier = float(prev.get("total_seconds", prev.get("seconds")) or 0.0) if continues else 0.0
+    if not continues:
+        forget_resumes(run_dir)   # the resumes of an earlier, finished or replaced job are not this one's
     t0 = time.time()
     status = {"state": RUNNING, "run_dir": str(run_dir), "job": job.name, "job_num": job.num,
               "overrides": job.overrides, "config_hash": cfg_hash, "started": now(), "finished": None,
               "seconds": None, "attempt": int(prev.get("attempt", 0)) + 1 if not state.changed else 1,
               "host": socket.gethostname(), "pid": os.getpid(), "error": None, "traceback": None,
-              "metrics": None, "resume": cfg.get("resume", "auto"), "launch": _launch_id(create=True),
+              "metrics": None, "resume": cfg.get("resume", "auto"), "resumes": read_resumes(run_dir),
+              "launch": _launch_id(create=True),
               "config": conf, "machine": _machine(cfg)}   # known from the start: a running job's page line names it
     write_status(run_dir, status)
     job.record(RUNNING)
@@ -192,7 +195,8 @@ def _run_locked(cfg, runner, job: JobInfo, run_dir: Path, cfg_hash: str, conf: d
         error = f"{type(e).__name__}: {e}".strip()
         status.update(state=FAILED, finished=now(), seconds=round(time.time() - t0, 1), error=error,
                       traceback="\n".join(tb.rstrip().splitlines()[-30:]))
-        status.update(total_seconds=round(earlier + status["seconds"], 1), machine=machine_info())
+        status.update(total_seconds=round(earlier + status["seconds"], 1), machine=machine_info(),
+                      resumes=read_resumes(run_dir))
         write_status(run_dir, status)
         job.record(FAILED, error=error, seconds=status["seconds"])
         if not job.multirun or not isinstance(e, Exception) or cfg.get("objective"):
@@ -203,7 +207,8 @@ def _run_locked(cfg, runner, job: JobInfo, run_dir: Path, cfg_hash: str, conf: d
         return None
     metrics = (summary or {}).get("metrics") if isinstance(summary, Mapping) else None
     status.update(state=DONE, finished=now(), seconds=round(time.time() - t0, 1), metrics=headline(metrics))
-    status.update(total_seconds=round(earlier + status["seconds"], 1), machine=machine_info())
+    status.update(total_seconds=round(earlier + status["seconds"], 1), machine=machine_info(),
+                  resumes=read_resumes(run_dir))
     write_status(run_dir, status)
     job.record(DONE, seconds=status["seconds"], **headline(metrics))
     return _objective(cfg, metrics) if cfg.get("objective") else summary
