@@ -181,6 +181,21 @@ def _run(cmd: list[str], env: dict, cwd: Path, log: Path) -> str:
     return res.stdout
 
 
+class _Background:
+    """The uninterrupted reference run, started first and waited for last: it runs beside the killed ones."""
+
+    def __init__(self, cmd: list[str], env: dict, cwd: Path, log: Path):
+        self.log = log
+        self._f = open(log, "w")
+        self.proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=self._f, stderr=subprocess.STDOUT)
+
+    def wait(self) -> str:
+        rc = self.proc.wait(timeout=600)
+        self._f.close()
+        assert rc == 0, self.log.read_text()[-4000:]
+        return self.log.read_text()
+
+
 def _kill_twice_then_finish(cmd, env, cwd: Path, kills: tuple[int, int]) -> list[str]:
     """Run ``cmd`` killed past ``kills[0]``, again (it resumes) killed past ``kills[1]``, then to the end."""
     logs = []
@@ -218,10 +233,10 @@ def test_policy_killed_at_any_step_ends_where_the_uninterrupted_run_ends(smoke_c
     again at step >= 24, resumed: the same weights, validation metrics and CSV log as one straight run."""
     env = _env(tmp_path, smoke_cache)
     out = tmp_path / "out"
-    ref = _cmd(out, *EXACT, f"head={head}", "run_name=ref")
-    _run(ref, env, tmp_path, tmp_path / "ref.log")
+    ref = _Background(_cmd(out, *EXACT, f"head={head}", "run_name=ref"), env, tmp_path, tmp_path / "ref.log")
     cmd = _cmd(out, *EXACT, f"head={head}", "run_name=killed")
     logs = _kill_twice_then_finish(cmd, env, tmp_path, (13, 24))
+    ref.wait()
     assert "resuming the policy from" in logs[1] and "resuming the policy from" in logs[2]
     assert "not resumable" not in logs[1] + logs[2]       # Lightning's warning for a loader without state
 
@@ -256,7 +271,8 @@ def test_lam_killed_at_any_step_resumes_in_its_work_dir_and_ends_the_same(smoke_
     twice at arbitrary steps, it continues there, publishes nothing until done, and ends as the
     uninterrupted build does (weights, metrics, CSV log)."""
     ref_cache, cache = _upstream_cache(smoke_cache, tmp_path, "ref_cache"), _upstream_cache(smoke_cache, tmp_path, "c")
-    _run(_cmd(tmp_path / "ref_out", *LAM, "run_name=ref"), _env(tmp_path, ref_cache), tmp_path, tmp_path / "ref.log")
+    ref = _Background(_cmd(tmp_path / "ref_out", *LAM, "run_name=ref"), _env(tmp_path, ref_cache), tmp_path,
+                      tmp_path / "ref.log")
     env, cmd = _env(tmp_path, cache), _cmd(tmp_path / "out", *LAM, "run_name=killed")
     shown = _run_killed_at(cmd, env, tmp_path, tmp_path / "killed0.log", 13)
     assert shown < 40
@@ -266,6 +282,7 @@ def test_lam_killed_at_any_step_resumes_in_its_work_dir_and_ends_the_same(smoke_
     _run_killed_at(cmd, env, tmp_path, tmp_path / "killed1.log", 27)
     text = _run(cmd, env, tmp_path, tmp_path / "finished.log")
     assert "resuming the LAM from" in text and not list(cache.glob("lam/.work-*"))
+    ref.wait()
 
     steps = _recorded_resumes(tmp_path / "out" / "killed", "lam")
     assert len(steps) == 2 and 0 < steps[0] < steps[1] < 40 and all(s % 2 == 0 for s in steps), steps
@@ -286,35 +303,36 @@ def test_lam_killed_at_any_step_resumes_in_its_work_dir_and_ends_the_same(smoke_
     assert rows(ra) == rows(rb)
 
 
-MVAE = ("+experiment=mvae_synthetic", "num_threads=1", "mvae.max_steps=1000", "mvae.val_every=100",
-        "mvae.synthetic.num_demos=12", "mvae.synthetic.steps=20", "logger.progress=log")
+MVAE = ("+experiment=mvae_synthetic", "num_threads=1", "mvae.max_steps=300", "mvae.val_every=50", "mvae.batch_size=64",
+        "mvae.synthetic.num_demos=40", "mvae.synthetic.steps=20")
 
 
 @pytest.mark.slow
 def test_mvae_killed_at_any_step_resumes_in_its_work_dir_and_ends_the_same(tmp_path):
-    """The MVAE stage (checkpoints every 50 of 1000 steps, in the cache's work dir): killed twice at
+    """The MVAE stage (checkpoints every 15 of 300 steps, in the cache's work dir): killed twice at
     arbitrary steps, it publishes nothing until done and ends with the uninterrupted build's weights,
     best checkpoint and metrics."""
-    _run(_cmd(tmp_path / "ref_out", *MVAE, "run_name=ref"), _env(tmp_path, tmp_path / "ref_cache"), tmp_path,
-         tmp_path / "ref.log")
+    ref = _Background(_cmd(tmp_path / "ref_out", *MVAE, "run_name=ref"), _env(tmp_path, tmp_path / "ref_cache"),
+                      tmp_path, tmp_path / "ref.log")
     cache = tmp_path / "cache"
     env, cmd = _env(tmp_path, cache), _cmd(tmp_path / "out", *MVAE, "run_name=killed")
-    _run_killed_at(cmd, env, tmp_path, tmp_path / "killed0.log", 330)
+    _run_killed_at(cmd, env, tmp_path, tmp_path / "killed0.log", 100)
     assert len(list(cache.glob("mvae/.work-*/resume/last.ckpt"))) == 1
     assert not [p for p in (cache / "mvae").iterdir() if not p.name.startswith(".")], "no artifact may be published"
-    _run_killed_at(cmd, env, tmp_path, tmp_path / "killed1.log", 720)
+    _run_killed_at(cmd, env, tmp_path, tmp_path / "killed1.log", 200)
     text = _run(cmd, env, tmp_path, tmp_path / "finished.log")
     assert "resuming the MVAE from" in text and not list(cache.glob("mvae/.work-*"))
+    ref.wait()
 
     steps = _recorded_resumes(tmp_path / "out" / "killed", "mvae")
-    assert len(steps) == 2 and 0 < steps[0] < steps[1] < 1000 and all(s % 50 == 0 for s in steps), steps
+    assert len(steps) == 2 and 0 < steps[0] < steps[1] < 300 and all(s % 15 == 0 for s in steps), steps
     (ra,), (rb,) = list((tmp_path / "ref_cache").glob("mvae/[!.]*")), list(cache.glob("mvae/[!.]*"))
     assert not (rb / "checkpoints").exists() and not (rb / "resume").exists()
     _same_state_dicts(torch.load(ra / "mvae.pt", weights_only=True)["state_dict"],
                       torch.load(rb / "mvae.pt", weights_only=True)["state_dict"])
     drop = ("train_seconds", "resumed_from_step")
     qa, qb = (json.loads((r / "stage_metrics.json").read_text()) for r in (ra, rb))
-    assert qb["resumed_from_step"] == steps[-1] and qa["steps"] == 1000
+    assert qb["resumed_from_step"] == steps[-1] and qa["steps"] == 300
     assert {k: v for k, v in qa.items() if k not in drop} == {k: v for k, v in qb.items() if k not in drop}
     from uvt.mvae.artifact import load_artifact
 

@@ -63,7 +63,10 @@ class LAMModule(L.LightningModule):
         with torch.no_grad():
             self._step(batch, "val")
 
-    def on_train_batch_end(self, outputs, batch, batch_idx):
+    def optimizer_step(self, *args, **kwargs):
+        # The EMA target update belongs to the step, before the step's checkpoint is written: in
+        # on_train_batch_end (after the checkpoint callbacks) a resumed fit would miss one update.
+        super().optimizer_step(*args, **kwargs)
         self.lam.after_optimizer_step()
 
     def configure_optimizers(self):
