@@ -132,8 +132,8 @@ class ResumableLoader(DataLoader):
     for that epoch."""
 
     def __init__(self, dataset, *, sampler, seed: int, batch_size: int | None = 1, num_workers: int = 0, **kw):
-        if not isinstance(sampler, (SeededSampler, ShuffledBatches)):
-            raise TypeError(f"ResumableLoader needs a SeededSampler or ShuffledBatches, got {type(sampler).__name__}")
+        # Another sampler arrives when Lightning re-creates the loader around its distributed sampler
+        # (DDP): that one has no position, so the loader then has no state (docs/logging.md#resume).
         kw.setdefault("worker_init_fn", WorkerSeeder(seed))
         super().__init__(dataset, batch_size=batch_size, sampler=sampler, num_workers=num_workers,
                          persistent_workers=False, **kw)
@@ -142,15 +142,25 @@ class ResumableLoader(DataLoader):
     def __iter__(self):
         seeder = self.worker_init_fn
         if isinstance(seeder, WorkerSeeder):
-            seeder.epoch = int(self.sampler.epoch)
+            seeder.epoch = int(getattr(self.sampler, "epoch", 0))
             seeder.rank = torch.distributed.get_rank() if torch.distributed.is_available() \
                 and torch.distributed.is_initialized() else 0
         return super().__iter__()
 
+    @property
+    def resumable(self) -> bool:
+        return isinstance(self.sampler, (SeededSampler, ShuffledBatches))
+
     def state_dict(self) -> dict[str, Any]:
+        if not self.resumable:
+            return {}
         return {"sampler": self.sampler.state_dict(), "batches_done": int(self.batches_done)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        if not self.resumable:
+            log.warning("the training loader's sampler (%s) has no position to restore: the resumed "
+                        "epoch starts its order again", type(self.sampler).__name__)
+            return
         if not state:
             return
         done = int(state["batches_done"])
