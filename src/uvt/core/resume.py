@@ -36,6 +36,7 @@ from uvt.core.runfiles import record_resume
 
 log = logging.getLogger(__name__)
 
+
 def rng_state() -> dict[str, Any]:
     """Every global RNG stream a training step can draw from (CUDA: one state per device)."""
     kind, keys, pos, has_gauss, gauss = np.random.get_state()

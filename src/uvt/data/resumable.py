@@ -31,7 +31,8 @@ log = logging.getLogger(__name__)
 class SeededSampler(Sampler):
     """Yields ``(index, epoch)``: a permutation drawn from (seed, epoch) when shuffling, else 0..n-1.
     Lightning calls ``set_epoch`` before each epoch; used on its own, each ``iter`` moves to the next
-    epoch. Either way the same seed gives the same batches."""
+    epoch. Either way the same seed gives the same batches. Resumable: the state is the epoch of the
+    iteration in progress, and ``load_state_dict`` can leave out that epoch's first samples."""
 
     def __init__(self, n: int, seed: int, shuffle: bool):
         self.n, self.seed, self.shuffle, self.epoch = n, seed, shuffle, 0
