@@ -14,6 +14,8 @@ records: {dir: docs/results/runs, outputs: outputs}
 # The smallest difference in success that matters here (the power calculation below is sized for it; the
 # paper's early gains are 8-16 points): an unresolved comparison says whether its interval rules it out.
 margin: 0.15
+# Why the robosuite sections' suite cells pool fewer tasks than their runs train on (the page counts them).
+eval_tasks_note: "chosen from the baseline's calibration run (the Calibration section)"
 text: >-
   What the paper's experiments look like at the scale this 2-core CPU affords: tiny models of the real
   architectures (uvt.policy.backbones), trained from scratch on scripted demonstrations. The LIBERO
@@ -29,91 +31,91 @@ text: >-
 # (uvt.report.results.claims). `paper` is the only typed number on the page: quoted from the paper, with its
 # source. A section on new data (LIBERO scenes) plugs in by adding its section and its claims here.
 claims:
-  - claim: UVT beats the action baseline at the early budget (LIBERO-Spatial scenes)
-    paper: "95.0 vs 78.8 (+16.2) on LIBERO-Spatial at 10k steps (Table I, Sec. IV-B; Table III)"
+  - claim: UVT vs action, first budget (LIBERO)
+    paper: "95.0 vs 78.8 (+16.2), LIBERO-Spatial, 10k steps (Tables I, III)"
     section: libero_spatial
     method: {target: uvt}
     baseline: {target: action}
     budget: early
-  - claim: UVT at least matches the action baseline at the late budget (LIBERO-Spatial scenes)
-    paper: "98.6 vs 96.2 (+2.4) on LIBERO-Spatial at 100k steps (Table I)"
+  - claim: UVT vs action, last budget (LIBERO)
+    paper: "98.6 vs 96.2 (+2.4), LIBERO-Spatial, 100k steps (Table I)"
     section: libero_spatial
     method: {target: uvt}
     baseline: {target: action}
     budget: late
-  - claim: UVT beats the two-head (UniVLA LAM) variant at the early budget (LIBERO-Spatial scenes)
-    paper: "95.0 vs 86.4 (+8.6) on LIBERO-Spatial at 10k steps (Table III)"
+  - claim: UVT vs two-head UniVLA-like, first budget (LIBERO)
+    paper: "95.0 vs 86.4 (+8.6), LIBERO-Spatial, 10k (Table III)"
     section: libero_spatial
     method: {target: uvt}
     baseline: {target: two_head, lam: univla_like}
     budget: early
-  - claim: UVT beats the two-head (Villa-X LAM) variant at the early budget (LIBERO-Spatial scenes)
-    paper: "95.0 vs 83.2 (+11.8) on LIBERO-Spatial at 10k steps (Table III)"
+  - claim: UVT vs two-head Villa-X-like, first budget (LIBERO)
+    paper: "95.0 vs 83.2 (+11.8), LIBERO-Spatial, 10k (Table III)"
     section: libero_spatial
     method: {target: uvt}
     baseline: {target: two_head, lam: villax_like}
     budget: early
-  - claim: the paper's loss (L2 on u_t, decode weight 0.5) vs the release's (L1, 1.0), early budget (LIBERO-Spatial scenes)
-    paper: "the paper trains with L2 + 0.5 L1 decode (Sec. IV-A, Training Protocol); no number for the release's loss"
+  - claim: release's loss vs the paper's, first budget (LIBERO)
+    paper: "trains with L2 + 0.5 L1 decode (Sec. IV-A); no number for the release's"
     section: libero_loss
     method: {target.align_loss: l1}
     baseline: {target.align_loss: "null"}
     budget: early
-  - claim: the paper's loss vs the release's, late budget (LIBERO-Spatial scenes)
-    paper: "no number for the release's loss"
+  - claim: release's loss vs the paper's, last budget (LIBERO)
+    paper: "no number for the release's"
     section: libero_loss
     method: {target.align_loss: l1}
     baseline: {target.align_loss: "null"}
     budget: late
-  - claim: UVT beats the action baseline with the flow-matching head (pi0.5-like), early (LIBERO-Spatial scenes)
-    paper: "no pi0.5 number at 10k steps (Table I is VLA-Adapter only); \"on both VLA architectures, UVT improves convergence speed\" (Sec. I)"
+  - claim: UVT vs action, flow-matching head, first budget (LIBERO)
+    paper: "no pi0.5 number at 10k; \"UVT improves convergence speed\" on both (Sec. I)"
     section: libero_heads
     method: {target: uvt}
     baseline: {target: action}
     budget: early
-  - claim: UVT at least matches the action baseline with the flow-matching head (pi0.5-like), late (LIBERO-Spatial scenes)
-    paper: "98.4 vs 98.4 (+0.0), pi0.5 on LIBERO-Spatial, final (Table II)"
+  - claim: UVT vs action, flow-matching head, last budget (LIBERO)
+    paper: "98.4 vs 98.4 (+0.0), pi0.5, LIBERO-Spatial, final (Table II)"
     section: libero_heads
     method: {target: uvt}
     baseline: {target: action}
     budget: late
-  - claim: u_t groups samples by task more than the action chunk a_t does (LIBERO-Spatial scenes)
-    paper: "t-SNE: u_t groups the LIBERO suites, a_t is heavily intermixed (Sec. IV-F, t-SNE figure; no number)"
+  - claim: u_t groups tasks more than a_t (LIBERO)
+    paper: "t-SNE figure, no number (Sec. IV-F)"
     section: libero_analysis
     measure: clustering
     label: task
-  - claim: actions decoded from û_t are smoother than the action-target policy's (LIBERO-Spatial scenes)
-    paper: "decoded actions are temporally smoother than direct action regression (Sec. IV-D and IV-F, smoothness figure; no number)"
+  - claim: UVT's actions smoother than action's (LIBERO)
+    paper: "smoothness figure, no number (Sec. IV-D, IV-F)"
     section: libero_analysis
     measure: smoothness
     method: uvt
     baseline: action
-  - claim: UVT beats the action baseline at the early budget (robosuite tasks)
-    paper: "95.0 vs 78.8 (+16.2) on LIBERO-Spatial at 10k steps (Table I, Sec. IV-B; Table III)"
+  - claim: UVT vs action, first budget (robosuite)
+    paper: "95.0 vs 78.8 (+16.2), LIBERO-Spatial, 10k steps (Tables I, III)"
     section: target_ablation
     method: {target: uvt}
     baseline: {target: action}
     budget: early
-  - claim: UVT at least matches the action baseline at the late budget (robosuite tasks)
-    paper: "98.6 vs 96.2 (+2.4) on LIBERO-Spatial at 100k steps (Table I)"
+  - claim: UVT vs action, last budget (robosuite)
+    paper: "98.6 vs 96.2 (+2.4), LIBERO-Spatial, 100k steps (Table I)"
     section: target_ablation
     method: {target: uvt}
     baseline: {target: action}
     budget: late
-  - claim: UVT beats the two-head (UniVLA LAM) variant at the early budget (robosuite tasks)
-    paper: "95.0 vs 86.4 (+8.6) on LIBERO-Spatial at 10k steps (Table III)"
+  - claim: UVT vs two-head UniVLA-like, first budget (robosuite)
+    paper: "95.0 vs 86.4 (+8.6), LIBERO-Spatial, 10k (Table III)"
     section: target_ablation
     method: {target: uvt}
     baseline: {target: two_head, lam: univla_like}
     budget: early
-  - claim: UVT beats the two-head (Villa-X LAM) variant at the early budget (robosuite tasks)
-    paper: "95.0 vs 83.2 (+11.8) on LIBERO-Spatial at 10k steps (Table III)"
+  - claim: UVT vs two-head Villa-X-like, first budget (robosuite)
+    paper: "95.0 vs 83.2 (+11.8), LIBERO-Spatial, 10k (Table III)"
     section: target_ablation
     method: {target: uvt}
     baseline: {target: two_head, lam: villax_like}
     budget: early
-  - claim: UVT at least matches the action baseline with the flow-matching head (pi0.5-like), late
-    paper: "96.9 vs 96.2 (+0.7), pi0.5, LIBERO average of the four suites, final (Table II)"
+  - claim: UVT vs action, flow-matching head, last budget (robosuite)
+    paper: "96.9 vs 96.2 (+0.7), pi0.5, LIBERO average, final (Table II)"
     section: table_i
     method: {target: uvt, head: flow_matching}
     baseline: {target: action, head: flow_matching}
@@ -121,29 +123,35 @@ claims:
   # The perturbed claim (paper: 81.5 vs 34.0 on LIBERO-Plus Spatial at 10k) is left out until the
   # step_budget sweep is run again: its perturbed episodes were rendered with the wrong GL context (see
   # that section's text), so they cannot answer it.
-  - claim: UVT beats the action baseline on two-arm tasks
-    paper: "54 vs 38 (+16) % on the real Lift Pot task, 50 trials each, same fine-tuning budget (Sec. IV-D)"
+  - claim: UVT vs action on two-arm tasks, last budget (robosuite)
+    paper: "54 vs 38 (+16) %, real Lift Pot, 50 trials (Sec. IV-D)"
     section: bimanual
     method: {target: uvt}
     baseline: {target: action}
     budget: late
-  - claim: u_t groups samples by task more than the action chunk a_t does (robosuite tasks)
-    paper: "t-SNE: u_t groups the LIBERO suites, a_t is heavily intermixed (Sec. IV-F, t-SNE figure; no number)"
+  - claim: u_t groups tasks more than a_t (robosuite)
+    paper: "t-SNE figure, no number (Sec. IV-F)"
     section: analysis
     measure: clustering
     label: task
-  - claim: actions decoded from û_t are smoother than the action-target policy's (robosuite tasks)
-    paper: "decoded actions are temporally smoother than direct action regression (Sec. IV-D and IV-F, smoothness figure; no number)"
+  - claim: UVT's actions smoother than action's (robosuite)
+    paper: "smoothness figure, no number (Sec. IV-D, IV-F)"
     section: analysis
     measure: smoothness
     method: uvt
     baseline: action
-  - claim: the paper's loss (L2 on u_t, decode weight 0.5) vs the release's (L1, 1.0), early budget (robosuite tasks)
-    paper: "the paper trains with L2 + 0.5 L1 decode (Sec. IV-A, Training Protocol); no number for the release's loss"
+  - claim: release's loss vs the paper's, first budget (robosuite)
+    paper: "trains with L2 + 0.5 L1 decode (Sec. IV-A); no number for the release's"
     section: uvt_loss
     method: {variant: uvt_l1_release}
     baseline: {variant: uvt}
     budget: early
+  - claim: release's loss vs the paper's, last budget (robosuite)
+    paper: "no number for the release's"
+    section: uvt_loss
+    method: {variant: uvt_l1_release}
+    baseline: {variant: uvt}
+    budget: late
 
 # Power before compute (uvt.report.power): the seed-to-seed and trial-to-trial variances measured on a
 # section's runs at a budget, and the seeds x trials per task that resolve `difference` (default: `margin`)
@@ -153,6 +161,10 @@ power:
     budget: early
     power: 0.8
     seeds: [2, 3, 4, 6, 8, 10]
+    trials_per_task: [10, 20, 50]
+    # the LIBERO paper-regime runs: a baseline in the band, seeds x trials to resolve 10 and 15 points
+    baseline: [0.3, 0.6]
+    differences: [0.10, 0.15]
   - section: target_ablation
     budget: early
     power: 0.8
@@ -168,11 +180,11 @@ sections:
       The README's main command (flow-matching UVT, tiny PaliGemma backbone) with an empty cache: 50
       scripted demos each of Lift and Door (64 px, two cameras), the UniVLA-like LAM, the MVAE, u_t, 4000
       policy steps, evaluated at 1000, 2000 and 4000 steps on 20 trials per task. The default was narrowed
-      to these two tasks (it trained on all five single-arm tasks for 3000 steps until 2026-12-18 and ended
-      at 8 %, two tasks never learned) so that its printed result shows the policy learning within the
-      budget of a cold run on a 2-core machine; the benchmark sweeps below train on all five. This record
-      ran with num_threads=1 data.workers=1 eval.workers=1 beside two other jobs on the 2-core machine:
-      64 min wall time, 38 min of CPU time (time's user). Its metrics.json and evaluation tables are kept
+      to these two tasks (until 2026-12-18 it trained on all five single-arm tasks, two of which it never
+      learned) so that its printed result shows the policy learning within the budget of a cold run on a
+      2-core machine; the benchmark sweeps below train on all five. This record ran with num_threads=1
+      data.workers=1 eval.workers=1 beside two other jobs on the 2-core machine (its stage table below
+      gives the seconds). Its metrics.json and evaluation tables are kept
       here; the stages ran once each (a second run takes every upstream stage from the cache), the policy
       stage includes the three evaluations. A smoke-scale default, not a benchmark number.
 
@@ -242,13 +254,10 @@ sections:
       ran two to four side by side on the 2-core machine (one thread each), the two-head ones last. A
       few evaluation workers were killed by the kernel's
       out-of-memory killer while tests ran beside them, and their episodes count as failures (reason
-      worker_crash in the table of how episodes end). The power calculation in Statistics measures its
-      variances on these runs: near the floor an episode varies less than it would at 20-80 % success
-      (at most 0.25), so its design holds for this regime only, and its seed-to-seed variance rests on
-      two or three seeds a method. UVT and the UniVLA-like two-head have a third seed, run last to
-      narrow their comparison (the one Table III cell the first two seeds left open): the seed was added
-      after looking at that interval, and the interval is not corrected for the second look (optional
-      stopping makes a 95 % interval somewhat too confident; the seed's own number was not seen first).
+      worker_crash in the table of how episodes end). The design was two seeds per target; UVT and the
+      UniVLA-like two-head got a third seed after a look at the two-seed interval, so those seeds are
+      exploratory and the claims table keeps the design's verdict apart from them.
+    design: {seeds: [0, 1], episodes_per_task: 10, budgets: [2000, 4000]}
 
   - id: libero_loss
     kind: report
@@ -266,6 +275,7 @@ sections:
         run_name=libero_uvt_l1_release_vla_adapter_s1 seed=1 target.align_loss=l1 target.decode_weight=1.0
         policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
     outcomes: true
+    design: {seeds: [0, 1], episodes_per_task: 10, budgets: [2000, 4000]}
     compare:
       baseline: {target.align_loss: "null"}
       against: [{target.align_loss: l1}]
@@ -284,6 +294,7 @@ sections:
     dirs: [outputs/sweeps/libero_heads]
     tables: [III]
     outcomes: true
+    design: {seeds: [0, 1, 2], episodes_per_task: 10, budgets: [2000, 4000]}
     compare:
       baseline: {target: action}
       against: [{target: uvt}]
@@ -309,9 +320,9 @@ sections:
       one: the action baseline between 20 % and 80 % at the early budget. This run trained the
       action-only policy for a 6000-step schedule and evaluated it on all ten libero_spatial tasks
       (10 trials each) at 1000, 2000 and 4000 steps; it was stopped after the 4000-step evaluation to
-      free the core for the runs above. The baseline stayed at or near 0 % (it grasps and drops the
-      bowl in some episodes from 2000 steps on), so the 20-80 % band is out of reach at a budget this
-      CPU can repeat over seeds: one such job costs ~40 min alone (docs/sweeps.md). The early / late
+      free the core for the runs above. The baseline stayed at the floor (it grasps and drops the
+      bowl in some episodes from 2000 steps on; the table below), so the 20-80 % band is out of reach at
+      a budget this CPU can repeat over seeds (one job's wall time: the footnote). The early / late
       budgets became 2000 / 4000 steps. Its schedule is longer than the runs above (the learning rate
       at a given step is higher), so it is reported apart and not pooled with them.
 
@@ -378,6 +389,7 @@ sections:
     tables: [III]
     commands:
       - python train.py -m +sweep=target_ablation
+    design: {seeds: [0, 1, 2], episodes_per_task: 10, budgets: [1000, 4000]}
     compare:
       baseline: {target: action}
       against: [{target: uvt}, {target: two_head}]
@@ -398,6 +410,7 @@ sections:
     commands:
       - python train.py -m +sweep=target_ablation
       - python train.py -m +sweep=heads
+    design: {seeds: [0, 1, 2], episodes_per_task: 10, budgets: [1000, 4000]}
     compare:
       baseline: {target: action}
       against: [{target: uvt}]
@@ -416,6 +429,7 @@ sections:
     tables: [I, perturbation]
     commands:
       - python train.py -m +sweep=step_budget
+    design: {seeds: [0, 1, 2], budgets: [1000, 4000]}
     compare:
       baseline: {target: action}
       against: [{target: uvt}]
@@ -441,6 +455,7 @@ sections:
     tables: [I]
     commands:
       - python train.py -m +sweep=bimanual
+    design: {seeds: [0], episodes_per_task: 10, budgets: [1000, 4000]}
     compare:
       baseline: {target: action}
       against: [{target: uvt}]
@@ -464,6 +479,7 @@ sections:
     commands:
       - python train.py -m +sweep=target_ablation
       - python train.py -m +sweep=uvt_loss variant=uvt_l1_release seed=0,1,2
+    design: {seeds: [0, 1, 2], episodes_per_task: 10, budgets: [1000, 4000]}
     compare:
       baseline: {variant: uvt}
       against: [{variant: uvt_l1_release}, {variant: uvt_l2_paper}]

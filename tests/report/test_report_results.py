@@ -111,48 +111,80 @@ def _suite(target, step):
     return [_score(COUNTS[(target, s, step)]) for s in (0, 1)]
 
 
-def test_claims_table_names_the_paper_ours_and_the_verdict(repo):
+def test_claims_table_names_the_paper_ours_the_regime_and_the_verdict(repo):
     _, _, text = repo
     rows = md_rows(text.split("## Claims")[1].split("## Statistics")[0])
-    assert rows[0] == ["claim", "paper", "ours: Δ [95 % CI]", "verdict", "seeds × episodes", "section"]
-    early, lift, cluster = rows[1:]
+    assert rows[0] == ["claim", "paper", "ours: Δ [whole-seed CI]", "Welch t-CI", "verdict", "baseline: regime",
+                       "cell", "seeds × episodes", "§"]
+    early, lift, cluster = rows[1:4]
     diff = 100 * (sum(_suite("uvt", 4)) - sum(_suite("action", 4))) / 2
     assert early[:2] == ["UVT beats action early", "95.0 vs 78.8 (Table I)"]
-    assert early[2].startswith(f"{diff:+.1f} [") and "suite @ 4" in early[2]
-    assert early[3].strip("*") in ("higher", "lower", "not resolved") and early[4] == "2 × 20 vs 2 × 20"
-    assert early[5] == "[Ablation](#ablation)"
+    assert early[2].startswith(f"{diff:+.1f} [") and early[3].startswith("[")
+    # two seeds a side never decide, whatever the interval
+    assert early[4] == "not resolved (2 vs 2 seeds)" and early[7] == "2 × 20 vs 2 × 20"
+    base = 100 * sum(_suite("action", 4)) / 2
+    assert early[5] == f"{base:.1f} %: band" and early[6] == "suite @ 4" and early[8] == "[abl]"
     lift_diff = 100 * (sum(COUNTS[("uvt", s, 8)]["Lift"][1] + 0.5 * COUNTS[("uvt", s, 8)]["Lift"][2] for s in (0, 1))
                        - sum(COUNTS[("action", s, 8)]["Lift"][1] + 0.5 * COUNTS[("action", s, 8)]["Lift"][2]
                              for s in (0, 1))) / 20
-    assert lift[2].startswith(f"{lift_diff:+.1f} [") and "Lift @ 8" in lift[2] and lift[4] == "2 × 10 vs 2 × 10"
+    # the action baseline still rises from step 4 to 8 on Lift: the last budget is named by its step, not "late"
+    assert lift[2].startswith(f"{lift_diff:+.1f} [") and lift[6] == "Lift @ 8" and lift[7] == "2 × 10 vs 2 × 10"
     # one MVAE: its seed-to-seed spread is unknown, whatever the numbers
-    assert cluster[2].startswith("silhouette +0.300 (0.400 vs 0.100); k-NN accuracy -0.050 (0.900 vs 0.950)")
-    assert cluster[3] == "not resolved (1 MVAE)" and cluster[4] == "1 MVAE × 40 points"
+    assert cluster[2] == "silhouette +0.300; k-NN acc. -0.050"
+    assert cluster[4] == "not resolved (1 MVAE)" and cluster[7] == "1 MVAE × 40 points"
+    assert "[abl]: #ablation" in text                       # the short links' targets, once
+    assert "**Exploratory**" not in text                    # no design declared: nothing is beyond it
 
 
-def test_a_margin_qualifies_every_plain_not_resolved(repo):
-    root, _, plain = repo
+def test_a_declared_design_keeps_the_runs_beyond_it_apart(repo):
+    root, _, _ = repo
+    spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())
+    spec["sections"][1]["design"] = {"seeds": [0], "episodes_per_task": 10, "budgets": [4, 8]}
+    (root / "docs" / "design.yaml").write_text(yaml.safe_dump(spec))
+    text = build_results("docs/design.yaml", out=root / "design.md", root=root).read_text()
+    claims = text.split("## Claims")[1].split("## Statistics")[0]
+    main, explore = claims.split("**Exploratory**")
+    early = md_rows(main)[1]
+    one = [_score(COUNTS[(t, 0, 4)]) for t in ("uvt", "action")]
+    assert early[2].startswith(f"{100 * (one[0] - one[1]):+.1f} (") and early[3] == "—"    # one seed: no interval
+    assert early[4] == "not resolved (1 vs 1 seeds)" and early[7] == "1 × 20 vs 1 × 20"
+    assert "`action / flow_matching` seed 1" in explore and "`uvt+univla_like / flow_matching` seed 1" in explore
+    assert md_rows(explore)[1][3] == "not resolved (2 vs 2 seeds)"     # every run: the page's usual numbers
+    spec["sections"][1]["design"] = {"seeds": "0, 1"}
+    (root / "docs" / "design.yaml").write_text(yaml.safe_dump(spec))
+    with pytest.raises(ReportError, match=r"sections\[1\] \(abl\): 'design' must be a mapping with 'seeds'"):
+        build_results("docs/design.yaml", out=root / "design.md", root=root)
+
+
+def test_a_margin_qualifies_every_plain_not_resolved(repo, monkeypatch):
+    import uvt.report.stats
+
+    monkeypatch.setattr(uvt.report.stats, "MIN_SEEDS", 2)    # the fixture has two seeds a side
+    root, _, _ = repo
+    plain = build_results("docs/results.yaml", out=root / "plain.md", root=root).read_text()
     spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())
     spec["margin"] = 0.99          # wider than any interval of these fake runs can be
     (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
     text = build_results("docs/margin.yaml", out=root / "margin.md", root=root).read_text()
 
     def verdicts(t):
-        claims = [r[3] for r in md_rows(t.split("## Claims")[1].split("## Statistics")[0])[1:]]
+        claims = [r[4] for r in md_rows(t.split("## Claims")[1].split("## Statistics")[0])[1:]]
         cells = [r[-1] for r in md_rows(t.split("## Ablation")[1].split("## Later sweep")[0]) if "Δ" not in r[4]
                  and r[0].startswith("suite @")]
         return claims + cells
 
     before, after = verdicts(plain), verdicts(text)
     assert len(before) == len(after) and "not resolved" in before
-    for b, a in zip(before, after):
-        assert a == ("not resolved; within ±99" if b == "not resolved" else b)
+    for b, a in zip(before, after):       # each plain one says what it rules out, where it rules out anything
+        assert a == b or (b == "not resolved" and a in [f"not resolved; {w}" for w in ("within ±99", "no gain ≥ 99",
+                                                                                          "no loss ≥ 99")])
+    assert any(a != b for b, a in zip(before, after))
     assert "m = 99 points" in text.split("## Statistics")[1] and "m = " not in plain
     spec["margin"] = 0.30          # a power entry without its own difference sizes for the margin
     del spec["power"]["difference"]
     (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
     text = build_results("docs/margin.yaml", out=root / "margin.md", root=root).read_text()
-    assert "difference d of 30 points higher" in text
+    assert "true difference of 30 points higher" in text
     spec["margin"] = 15
     (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
     with pytest.raises(ReportError, match="'margin' must be a success-rate difference in \\(0, 1\\)"):
@@ -166,7 +198,8 @@ def test_power_section_is_computed_from_the_runs(repo):
     root, _, text = repo
     st = text.split("### How many seeds and episodes")[1].split("## Default run")[0]
     comp = measure(collect([root / "outputs" / "sweeps" / "abl"]), "early")
-    assert f"σ²_seed = {comp.seed:.4f}" in st and f"σ²_episode = {comp.episode:.4f}" in st
+    sd = lambda v: f"{100 * v ** 0.5:.1f}"  # noqa: E731
+    assert f"σ_seed = {sd(comp.seed)} points" in st and f"σ_episode = {sd(comp.episode)} points" in st
     table = design(comp, 0.15, [2, 3, 40], [10, 100])
     rows = {r[0]: r[1:] for r in md_rows(st) if r[0].isdigit()}
     assert sorted(rows, key=int) == ["2", "3", "40"]
@@ -186,7 +219,7 @@ def test_power_may_be_a_list_one_calculation_per_entry(repo):
     st = text.split("## Statistics")[1].split("## Default run")[0]
     assert st.count("### How many seeds and episodes") == 1
     assert st.count("Measured on [Ablation]") == 2
-    assert "difference d of 15 points higher" in st and "difference d of 30 points higher" in st
+    assert "true difference of 15 points higher" in st and "true difference of 30 points higher" in st
     assert "Not computed: [Later sweep](#later-sweep) has no evaluation yet." in st
 
 
@@ -205,7 +238,7 @@ def test_report_section_tables_times_and_verdicts(repo):
     uvt8, act8 = _suite("uvt", 8), _suite("action", 8)
     assert f"{100 * sum(uvt8) / 2:.1f} [" in sec
     comps = md_rows(sec.split("**Comparisons**")[1])
-    assert comps[0][:5] == ["cell", "method", "baseline", "seeds × episodes", "Δ (points)"]
+    assert comps[0][:5] == ["cell", "method", "baseline", "seeds × episodes", "Δ"]
     row = next(r for r in comps if r[0] == "suite @ 8")
     assert row[1:3] == [f"{100 * sum(uvt8) / 2:.1f}", f"{100 * sum(act8) / 2:.1f}"]
     assert row[4] == f"{100 * (sum(uvt8) - sum(act8)) / 2:+.1f}"
@@ -363,16 +396,17 @@ def test_the_repositorys_spec_is_valid():
                 assert any(d.endswith(f"sweeps/{name}") for d in sec["dirs"]), (sec["id"], name)
 
 
-def test_smoothness_groups_compare_seed_means(tmp_path):
+def test_smoothness_groups_are_compared_by_an_exact_permutation_test_over_runs(tmp_path):
     from uvt.report.stats import student_t_interval
 
     page = Page(tmp_path / "results.md", tmp_path, tmp_path / "results")
     spec = {"title": "An", "smoothness_compare": {"baseline": "action", "against": ["uvt", "two_head"]}}
     rows = lambda jerk: md_rows("\n".join(render_analysis(AnalysisSection(spec, jerk=jerk), page)))  # noqa: E731
-    got = {r[0]: r for r in rows({"action": [2.0, 2.2, 1.8], "uvt": [1.0, 1.1, 0.9]})}
-    m, lo, hi = student_t_interval([1.0, 1.1, 0.9])
-    assert got["uvt"][2] == f"{m:.3f} [{lo:.3f}, {hi:.3f}] (3 runs)" and got["uvt"][4] == "0.50"
-    assert got["uvt"][7:] == ["1.00", "**smoother**"]     # every uvt run below every action run
+    got = {r[0]: r for r in rows({"action": [2.0, 2.2, 1.8, 2.1, 1.9], "uvt": [1.0, 1.1, 0.9, 1.05, 0.95]})}
+    m, lo, hi = student_t_interval([1.0, 1.1, 0.9, 1.05, 0.95])
+    assert got["uvt"][2] == f"{m:.3f} [{lo:.3f}, {hi:.3f}] (5 runs)" and got["uvt"][4] == "0.50"
+    assert got["uvt"][6:] == ["0.01", "**smoother**"]     # every uvt run below every action run: p = 2 / 252
     assert got["two_head"][2] == "no run yet"
-    assert rows({"action": [2.0, 1.0, 3.0], "uvt": [1.5, 2.5, 2.0]})[1][8] == "not resolved"
-    assert rows({"action": [2.0], "uvt": [1.0, 1.2]})[1][8] == "not resolved (1 seed)"
+    three = rows({"action": [2.0, 2.2, 1.8], "uvt": [1.0, 1.1, 0.9]})[1][7]
+    assert three == "not resolved (3 vs 3 runs: p ≥ 0.10 at best)"      # 20 splits cannot reach p < 0.05
+    assert rows({"action": [2.0, 2.2], "uvt": [1.0, 1.2]})[1][7] == "not resolved (2 vs 2 runs: p ≥ 0.33 at best)"

@@ -6,16 +6,20 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from uvt.report.power import Cost, cheapest, components, design
+from uvt.report.power import Cost, at_baseline, cheapest, components, design
 from uvt.report.stats import (
     HIGHER,
     LOWER,
     UNRESOLVED,
     Difference,
+    bootstrap_means,
     difference,
+    paired_difference,
     prob_improvement,
+    rng_for,
     ruled_out,
-    seed_difference,
+    run_test,
+    welch,
 )
 
 
@@ -41,11 +45,14 @@ def test_no_difference_is_not_resolved():
     assert d.p_improve == pytest.approx(0.5)
 
 
-def test_one_seed_is_not_resolved_whatever_the_interval():
+def test_fewer_than_three_seeds_a_side_is_not_resolved_whatever_the_interval():
     # the episodes alone separate them (20/20 vs 0/20), but nothing says how another seed would do
     d = difference(cells([20]), cells([0]), "one")
-    assert d.low > 0 and d.verdict == f"{UNRESOLVED} (1 seed)"
-    assert difference(cells([20], [19]), cells([0]), "one").verdict == f"{UNRESOLVED} (1 seed)"
+    assert np.isnan(d.low) and d.delta == 1.0 and d.verdict == f"{UNRESOLVED} (1 vs 1 seeds)"   # no seed interval
+    assert difference(cells([20], [19]), cells([0]), "one").verdict == f"{UNRESOLVED} (2 vs 1 seeds)"
+    two = difference(cells([20], [19], [20]), cells([0], [1]), "two")
+    assert two.low > 0 and two.verdict == f"{UNRESOLVED} (3 vs 2 seeds)"
+    assert difference(cells([20], [19], [20]), cells([0], [1], [0]), "three").verdict == HIGHER
 
 
 def test_an_unresolved_interval_says_what_it_rules_out():
@@ -60,7 +67,7 @@ def test_an_unresolved_interval_says_what_it_rules_out():
     assert q(-0.05, 0.08, margin=None) == UNRESOLVED
     # a resolved verdict already says more; one seed a side bounds nothing (no seed variance)
     assert q(0.02, 0.08) == HIGHER and q(-0.08, -0.02) == LOWER
-    assert q(-0.05, 0.08, seeds=(1, 3)) == f"{UNRESOLVED} (1 seed)"
+    assert q(-0.05, 0.08, seeds=(2, 3)) == f"{UNRESOLVED} (2 vs 3 seeds)"
 
 
 def test_seeds_that_agree_still_carry_their_trial_noise():
@@ -84,7 +91,8 @@ def test_strata_are_pooled_by_episodes_and_the_draws_are_seeded():
     a, b = cells([10, 2], [14, 4], [12, 0]), cells([6, 2], [8, 2], [7, 1])
     d = difference(a, b, "cell")
     assert d.delta == pytest.approx(((12 + 18 + 12) - (8 + 10 + 8)) / 120)
-    assert d == difference(a, b, "cell") and d != difference(a, b, "another cell")
+    assert d == difference(a, b, "cell")        # seeded by the cell's name: another name draws others
+    assert not np.array_equal(bootstrap_means(a, rng_for("cell"), 100), bootstrap_means(a, rng_for("other"), 100))
     with pytest.raises(ValueError, match="do not pair up"):
         difference(a, cells([1]), "x")
 
@@ -95,8 +103,37 @@ def test_probability_of_improvement_is_the_mann_whitney_statistic():
     assert prob_improvement(x[:, None], y[:, None]) == pytest.approx(u / 6)
     # averaged over strata (tasks)
     assert prob_improvement(np.array([[1.0, 0.0]]), np.array([[0.0, 0.0]])) == pytest.approx((1 + 0.5) / 2)
-    d = seed_difference([1.0, 1.1, 0.9], [2.0, 2.2, 1.8], "jerk")
-    assert d.verdict == LOWER and d.p_improve == 0.0 and d.delta == pytest.approx(-1.0)
+
+
+def test_run_level_measures_use_an_exact_permutation_test_over_runs():
+    two = run_test([0.24, 0.24], [0.25, 0.26])            # 2 runs a side: 6 splits, p >= 1/3 whatever the gap
+    assert two.min_p == pytest.approx(1 / 3) and two.p == pytest.approx(1 / 3)
+    assert two.verdict == f"{UNRESOLVED} (2 vs 2 runs: p ≥ 0.33 at best)"
+    three = run_test([1.0, 1.1, 0.9], [2.0, 2.2, 1.8])    # 20 splits: the most extreme gives p = 0.1
+    assert three.p == pytest.approx(0.1) and three.verdict.startswith(UNRESOLVED)
+    five = run_test([1.0, 1.1, 0.9, 1.05, 0.95], [2.0, 2.2, 1.8, 2.1, 1.9])
+    assert five.p == pytest.approx(2 / 252) and five.verdict == LOWER and five.delta == pytest.approx(-1.0)
+    mixed = run_test([1.0, 2.1, 0.9, 2.0, 1.5], [2.0, 1.0, 1.8, 1.1, 1.6])
+    assert mixed.verdict == f"{UNRESOLVED} (p = {mixed.p:.2f})"
+
+
+def test_welch_interval_and_the_paired_difference():
+    x, y = [0.2, 0.3, 0.25], [0.1, 0.05, 0.12]
+    low, high, df = welch(x, y)
+    ref = stats.ttest_ind(x, y, equal_var=False).confidence_interval()
+    assert (low, high) == pytest.approx((ref.low, ref.high)) and df < 4
+    assert all(np.isnan(welch([0.1, 0.1], [0.0, 0.0])))          # neither side varies: no t-interval
+    p = paired_difference([1.0, 0.5, 0.0, 1.0], [0.5, 0.5, 0.0, 0.5])
+    assert p.delta == pytest.approx(0.25) and p.units == 4 and p.low < 0.25 < p.high
+
+
+def test_a_draw_takes_whole_seeds_for_every_task():
+    # two tasks whose seeds are perfectly correlated (a good seed is good at both): drawing whole seeds
+    # keeps that, drawing per task averages it away and narrows the spread of the mean
+    c = cells([20, 20], [0, 0], [20, 20], [0, 0])
+    whole = bootstrap_means(c, rng_for("w"), 4000)
+    apart = bootstrap_means(c, rng_for("w"), 4000, whole_seeds=False)
+    assert whole.std() > 1.3 * apart.std()
 
 
 def test_components_recover_known_variances():
@@ -122,9 +159,52 @@ def test_design_table_and_cheapest():
     assert t.loc[t.seeds == 10, "power"].min() > t.loc[t.seeds == 3, "power"].max()
     assert list(t["cost_s"]) == [3 * (100 + 2 * 20 * 2), 3 * (100 + 2 * 80 * 2), 10 * (100 + 2 * 20 * 2),
                                  10 * (100 + 2 * 80 * 2)]
-    best = cheapest(t, 0.5)
-    assert best is not None and best.power >= 0.5 and best.cost_s == t[t.power >= 0.5].cost_s.min()
+    best = cheapest(t, 0.3)
+    assert best is not None and best.power >= 0.3 and best.cost_s == t[t.power >= 0.3].cost_s.min()
     assert cheapest(t, 0.9999999) is None
+
+
+def _design(rng, k, trials, base, sd_seed, sd_task):
+    """k seeds of one method: a shared effect per seed (one policy on every task) plus a per-task one."""
+    q = base[None, :] + rng.normal(0, sd_seed, (k, 1)) + rng.normal(0, sd_task, (k, len(base)))
+    q = np.clip(q, 0, 1)
+    return np.stack([np.full(q.shape, trials), rng.binomial(trials, q), np.zeros(q.shape, int)], -1)
+
+
+@pytest.mark.parametrize("whole_seeds", [True, False], ids=["whole-seed draw", "per-task draw"])
+def test_the_interval_covers_the_true_difference_with_a_shared_seed_effect(whole_seeds):
+    """Designs with a shared seed effect (sd 12 points) and per-task effects (sd 3) on ten tasks, 20 trials
+    each: the whole-seed interval covers the true difference at least 93 % of the time at 3 vs 3 and 5 vs 5
+    seeds. The per-task draw (the stratified bootstrap the page used before) is asserted to fall short in
+    both: the same check that the whole-seed draw passes fails for it."""
+    base, sd_seed, sd_task, gain, reps = np.linspace(0.3, 0.7, 10), 0.12, 0.03, 0.1, 200
+    big = np.random.default_rng(2)          # the true difference of the clipped rates, by Monte Carlo
+    u, e = big.normal(0, sd_seed, (200_000, 1)), big.normal(0, sd_task, (200_000, 10))
+    true = np.clip(base + gain + u + e, 0, 1).mean() - np.clip(base + u + e, 0, 1).mean()
+    for k in (3, 5):
+        rng = np.random.default_rng(k)
+        hits = [(d.low <= true <= d.high) for d in
+                (difference(_design(rng, k, 20, base + gain, sd_seed, sd_task), _design(rng, k, 20, base, sd_seed,
+                                                                                         sd_task),
+                            f"cover{k}|{i}", n_boot=1000, whole_seeds=whole_seeds) for i in range(reps))]
+        coverage = np.mean(hits)
+        assert (coverage >= 0.93) == whole_seeds, (k, coverage)
+
+
+def test_the_seed_variance_is_a_whole_seed_one_and_a_design_at_a_baseline_uses_its_episode_variance():
+    # a seed good at one task is good at the other: the tasks' seed effects add up in the suite rate
+    shared = components([cells([18, 18], [2, 2], [18, 18], [2, 2], trials=20)], ["A", "B"])
+    crossed = components([cells([18, 2], [2, 18], [18, 2], [2, 18], trials=20)], ["A", "B"])
+    assert shared.seed > 0.2 and crossed.seed == 0.0          # the per-task spreads are the same in both
+    assert list(shared.per_task["between"]) == pytest.approx(list(crossed.per_task["between"]))
+    at = at_baseline(shared, [0.3, 0.6])
+    assert at.episode == pytest.approx(0.25) and at.seed == shared.seed
+    assert at_baseline(shared, [0.1, 0.2], seed_sd=0.07).seed == pytest.approx(0.0049)
+    assert at_baseline(shared, [0.1, 0.2]).episode == pytest.approx(0.2 * 0.8)
+    t = design(at_baseline(crossed, [0.3, 0.6], seed_sd=0.07), 0.10, seeds=[3, 6], trials=[10])
+    assert t.loc[t.seeds == 3, "half_width"].iloc[0] > t.loc[t.seeds == 6, "half_width"].iloc[0]
+    with pytest.raises(Exception, match="at least 2 seeds"):
+        design(shared, 0.1, seeds=[1])
 
 
 def _simulate(rng, k, trials, rates, sd):

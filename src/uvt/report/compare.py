@@ -1,4 +1,5 @@
-"""Method against baseline, cell by cell: the difference with its bootstrap interval and the verdict
+"""Method against baseline, cell by cell: the difference with its whole-seed interval, Welch's interval,
+the paired difference by (task, init state) where both sides ran the same init states, and the verdict
 (``uvt.report.stats``).
 
 Each method whose label matches an ``against`` entry is paired with the baseline method that matches
@@ -8,16 +9,19 @@ Each method whose label matches an ``against`` entry is paired with the baseline
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 
+import numpy as np
 import pandas as pd
 
 from uvt.report.runs import ReportError
-from uvt.report.stats import difference
+from uvt.report.stats import Paired, difference, paired_difference
 from uvt.report.table import CELL, counts, strata
 
 COLUMNS = ["method", "baseline", *CELL, "mean", "base_mean", "seeds", "base_seeds", "episodes", "base_episodes",
-           "delta", "low", "high", "p_improve", "verdict"]
+           "delta", "low", "high", "t_low", "t_high", "paired", "p_improve", "verdict"]
+INIT_STATE = ["perturbation", "task", "index", "seed"]    # an episode's init state in results_<step>_episodes.csv
 
 
 def match_methods(labels: Mapping[str, Mapping], want: Mapping[str, str]) -> list[str]:
@@ -47,7 +51,31 @@ def cell_difference(rows: pd.DataFrame, method: str, base: str, perturbation: st
     keys = sorted(set(zip(a["perturbation"], a["task"])) | set(zip(b["perturbation"], b["task"])))
     ca, cb = counts(a, keys), counts(b, keys)
     d = difference(ca, cb, key="|".join(map(str, (method, base, perturbation, suite, task, step))))
+    d = dataclasses.replace(d, paired=paired(a, b, step, set(keys)))
     return d, tuple(round(c[..., 0].sum() / len(c)) for c in (ca, cb))
+
+
+def _init_state_scores(cell_rows: pd.DataFrame, step: int, strata_keys: set) -> pd.Series | None:
+    """Mean score over the side's seeds per init state, or None when a run has no episode table or the
+    runs did not all run the same init states."""
+    per_run = []
+    for run in {r.path: r for r in cell_rows["run"]}.values():
+        ep = run.episodes(step)
+        if ep is None:
+            return None
+        ep = ep[[k in strata_keys for k in zip(ep["perturbation"], ep["task"])]]
+        per_run.append(ep.set_index(INIT_STATE)["score"].sort_index())
+    if not per_run or any(not r.index.equals(per_run[0].index) for r in per_run):
+        return None
+    return pd.concat(per_run, axis=1).mean(axis=1)
+
+
+def paired(a: pd.DataFrame, b: pd.DataFrame, step: int, strata_keys: set) -> Paired | None:
+    """The paired difference by (task, init state) when every run of both sides ran the same init states."""
+    sa, sb = (_init_state_scores(r, step, strata_keys) for r in (a, b))
+    if sa is None or sb is None or not sa.index.equals(sb.index) or sa.empty:
+        return None
+    return paired_difference(np.asarray(sa), np.asarray(sb))
 
 
 def compare(summary: pd.DataFrame, rows: pd.DataFrame, labels: Mapping[str, Mapping], baseline: Mapping,
@@ -64,7 +92,7 @@ def compare(summary: pd.DataFrame, rows: pd.DataFrame, labels: Mapping[str, Mapp
                     (perturbations is not None and pert not in perturbations):
                 continue
             d, (ea, eb) = cell_difference(rows, m, b, *cell)
-            out.append([m, b, *cell, row.mean, other.mean, *d.seeds, ea, eb, d.delta, d.low, d.high, d.p_improve,
-                        d.verdict])
+            out.append([m, b, *cell, row.mean, other.mean, *d.seeds, ea, eb, d.delta, d.low, d.high, d.t_low,
+                        d.t_high, d.paired, d.p_improve, d.verdict])
     return pd.DataFrame(out, columns=COLUMNS).sort_values(["method", "perturbation", "suite", "task", "step"],
                                                           kind="stable").reset_index(drop=True)

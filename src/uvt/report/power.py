@@ -1,13 +1,14 @@
 """Power before compute: how many seeds and evaluation episodes a comparison needs, from the spread that
 kept runs already measured (the model and its estimators: docs/report.md, "Power before compute").
 
-Per task t, pooled over the conditions (each one's own mean removed): sw_t, one episode's score variance
-within a seed, and sb_t = max(0, S_t^2 - mean(sw_t / n)), the seeds' task-rate variance less its trial
-noise; sigma2_seed = sum w_t^2 sb_t and sigma2_episode = sum w_t sw_t (w_t: task shares). With k seeds of
-m episodes (n a task) a side the difference varies with Vt = 2 (sigma2_seed + sigma2_episode / m) / k;
-the verdict's bootstrap, which redraws episodes of seeds whose rates already hold their trial noise, with
-Vb = 2 ((k - 1) / k (sigma2_seed + sigma2_episode / m) + (n - 1) / n sigma2_episode / m) / k. Half-width
-h = z sqrt(Vb); power to call a true difference d higher: Phi((d - h) / sqrt(Vt)).
+A seed is one policy on every task, so its quality is shared by its tasks: sigma2_seed is the variance of
+the seeds' suite rates (pooled over the conditions, each one's own mean removed) less their episode
+noise, and sigma2_episode = sum w_t sw_t the variance of one episode's score (sw_t per task, unbiased;
+w_t the task shares). With k seeds of m episodes (n a task) a side the difference of the means varies
+with Vt = 2 (sigma2_seed + sigma2_episode / m) / k; the verdict's interval (a whole-seed bootstrap
+expanded by k / (k - 1) and redrawing episodes) has Vb = 2 (sigma2_seed + sigma2_episode / m + k / (k - 1)
+(n - 1) / n sigma2_episode / m) / k, half-width h = t(df) sqrt(Vb) with df = 2 (k - 1), and the power to
+call a true difference d higher is P(T_df < (d - h) / sqrt(Vt)).
 
     from uvt.report.power import measure, design, cheapest
     cheapest(design(measure(["docs/results/runs/sweeps/target_ablation"], budget="early"), difference=0.15))
@@ -21,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy.stats import norm
+from scipy.stats import t as student
 
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 from uvt.report.build import Report, collect
@@ -34,7 +35,7 @@ TRIALS = (10, 20, 30, 50, 100)
 
 @dataclass(frozen=True)
 class Components:
-    seed: float                  # sigma2_seed (success-rate units squared)
+    seed: float                  # sigma2_seed: of a seed's suite rate (success-rate units squared)
     episode: float               # sigma2_episode
     per_task: pd.DataFrame       # task, share, between (sb_t), within (sw_t)
     conditions: int              # methods measured
@@ -56,20 +57,24 @@ def components(groups: Sequence[np.ndarray], tasks: Sequence[str], step: int = 0
     groups = [np.asarray(g, float) for g in groups if len(g)]
     if not any(len(g) >= 2 for g in groups):
         raise ReportError("power: the seed-to-seed variance needs a condition with at least 2 seeds")
-    ss, df, within, noise = 0.0, 0, [], []
+    share = np.concatenate([g[..., 0] for g in groups]).mean(0)
+    share = share / share.sum()
+    ss, df, ss_suite, within, noise, suite_noise = 0.0, 0, 0.0, [], [], []
     for g in groups:
         n, x, x2 = g[..., 0], g[..., 1] + 0.5 * g[..., 2], g[..., 1] + 0.25 * g[..., 2]
         p = x / n
         w = (x2 / n - p ** 2) * n / np.maximum(n - 1, 1)       # unbiased episode-score variance per seed
+        suite = (share * p).sum(1)                              # a seed's suite rate: its tasks together
         ss, df = ss + ((p - p.mean(0)) ** 2).sum(0), df + len(g) - 1
+        ss_suite += ((suite - suite.mean()) ** 2).sum()
         within.append(w)
         noise.append(w / n)
+        suite_noise.append((share ** 2 * w / n).sum(1))
     sw, nz = np.concatenate(within).mean(0), np.concatenate(noise).mean(0)
-    sb = np.maximum(0.0, ss / max(df, 1) - nz)
-    share = np.concatenate([g[..., 0] for g in groups]).mean(0)
-    share = share / share.sum()
+    sb = np.maximum(0.0, ss / max(df, 1) - nz)               # per task, for the table of where it comes from
+    seed = max(0.0, ss_suite / max(df, 1) - float(np.concatenate(suite_noise).mean()))
     per_task = pd.DataFrame({"task": list(tasks), "share": share, "between": sb, "within": sw})
-    return Components(float((share ** 2 * sb).sum()), float((share * sw).sum()), per_task, len(groups),
+    return Components(seed, float((share * sw).sum()), per_task, len(groups),
                       sum(len(g) for g in groups), int(round(np.concatenate([g[..., 0] for g in groups]).mean())),
                       step)
 
@@ -122,18 +127,30 @@ def measure_cost(rep: Report) -> Cost | None:
 def design(comp: Components, difference: float = 0.15, seeds: Sequence[int] = SEEDS,
            trials: Sequence[int] = TRIALS, level: float = 0.95, cost: Cost | None = None) -> pd.DataFrame:
     """Per (seeds, trials per task) a side: the expected half-width of the verdict's interval, the power to
-    call a true ``difference`` higher, and (with ``cost``) the seconds of one side's runs."""
-    z, tasks = norm.ppf(0.5 + level / 2), len(comp.per_task)
-    rows = []
+    call a true ``difference`` higher, and (with ``cost``) the seconds of one side's runs (k >= 2)."""
+    tasks, rows = len(comp.per_task), []
     for k in seeds:
+        if k < 2:
+            raise ReportError(f"power: a design needs at least 2 seeds a side, got {k}")
+        q, df = float(student.ppf(0.5 + level / 2, 2 * (k - 1))), 2 * (k - 1)
         for t in trials:
             m = t * tasks
             var = comp.seed + comp.episode / m
-            half = z * np.sqrt(2 * ((k - 1) / k * var + (t - 1) / t * comp.episode / m) / k)
+            half = q * np.sqrt(2 * (var + k / (k - 1) * (t - 1) / t * comp.episode / m) / k)
             rows.append({"seeds": k, "trials_per_task": t, "episodes": m, "half_width": half,
-                         "power": float(norm.cdf((difference - half) / np.sqrt(2 * var / k))),
+                         "power": float(student.cdf((difference - half) / np.sqrt(2 * var / k), df)),
                          "cost_s": k * (cost.train_s + cost.budgets * m * cost.episode_s) if cost else np.nan})
     return pd.DataFrame(rows)
+
+
+def at_baseline(comp: Components, rates: Sequence[float], seed_sd: float | None = None) -> Components:
+    """The components of a design at a baseline success between ``rates`` (e.g. 0.3 and 0.6): one
+    episode's variance is the largest p (1 - p) there (a full success or not); the seed-to-seed variance
+    is the measured one, or ``seed_sd`` (points as a rate: 0.07) where it is assumed instead."""
+    lo, hi = min(rates), max(rates)
+    p = min(max(0.5, lo), hi)
+    return Components(comp.seed if seed_sd is None else float(seed_sd) ** 2, p * (1 - p), comp.per_task,
+                      comp.conditions, comp.seeds, comp.trials, comp.step)
 
 
 def cheapest(table: pd.DataFrame, power: float = 0.8) -> pd.Series | None:

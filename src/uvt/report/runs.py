@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from uvt.core.config import RESULT_NEUTRAL_KEYS
@@ -54,6 +55,21 @@ class Run:
     issues: list[Issue] = field(default_factory=list)
     label: dict[str, str] = field(default_factory=dict)          # set by uvt.report.methods
     method: str = ""
+    _episodes: dict[int, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    def episodes(self, step: int):
+        """``eval/results_<step>_episodes.csv`` as a DataFrame with each episode's ``score`` (1 full, 0.5
+        half), or None (older runs, restored records)."""
+        if step not in self._episodes:
+            import pandas as pd
+
+            f = self.path / "eval" / f"results_{step}_episodes.csv"
+            ep = pd.read_csv(f, usecols=["task", "index", "seed", "success", "half_success", "perturbation"]) \
+                if f.is_file() else None
+            if ep is not None:
+                ep["score"] = np.where(ep["success"], 1.0, np.where(ep["half_success"], 0.5, 0.0))
+            self._episodes[step] = ep
+        return self._episodes[step]
 
     @property
     def state(self) -> str:

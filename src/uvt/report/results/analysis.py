@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 from uvt.report.layout import markdown
 from uvt.report.results.sections import Page, commands, text
-from uvt.report.stats import HIGHER, LOWER, Difference, seed_difference, student_t_interval
+from uvt.report.stats import HIGHER, LOWER, RunTest, run_test, student_t_interval
 
 SPACES = {"u": "u_t", "a": "a_t"}
 MEASURES = ("silhouette", "knn_accuracy")
@@ -27,11 +27,11 @@ class AnalysisSection:
     figures: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
 
-    def groups(self) -> list[tuple[str, str, Difference | None]]:
-        """(group, baseline group, jerk difference group - baseline; None when a side has no run)."""
+    def groups(self) -> list[tuple[str, str, RunTest | None]]:
+        """(group, baseline group, the jerk of group vs baseline over runs; None when a side has no run)."""
         spec = self.spec.get("smoothness_compare") or {}
         base = spec.get("baseline")
-        return [(g, base, seed_difference(self.jerk[g], self.jerk[base], f"jerk|{g}|{base}")
+        return [(g, base, run_test(self.jerk[g], self.jerk[base])
                  if g in self.jerk and base in self.jerk else None) for g in spec.get("against", [])]
 
     def clustering(self) -> list[tuple[str, str, dict, dict]]:
@@ -116,7 +116,7 @@ def jerk_cell(vals: list[float]) -> str:
     return f"{m:.3f} [{lo:.3f}, {hi:.3f}] ({len(vals)} runs)"
 
 
-def smooth_verdict(d: Difference) -> str:
+def smooth_verdict(d: RunTest) -> str:
     return {LOWER: "**smoother**", HIGHER: "**rougher**"}.get(d.verdict, d.verdict)
 
 
@@ -165,15 +165,14 @@ def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
                          [False] + [True] * len(LAM_COLUMNS))]
     groups = s.groups() if s.jerk else []
     if groups:
-        out += ["The policy's normalised jerk by group, mean [95 % t-CI] over runs; the difference's interval "
-                "from a bootstrap over runs (one value per run, no episode level):", "",
-                markdown(["group", "baseline", "jerk", "baseline jerk", "ratio", "Δ jerk", "95 % CI of Δ",
-                          "P(smoother)", "verdict"],
+        out += ["The policy's normalised jerk by group, mean [95 % t-CI] over runs; the verdict from an exact "
+                "permutation test over runs (one value per run: every split of the runs into the two groups):", "",
+                markdown(["group", "baseline", "jerk", "baseline jerk", "ratio", "Δ jerk", "p (two-sided)",
+                          "verdict"],
                          [[g, b, jerk_cell(s.jerk[g]) if g in s.jerk else "no run yet",
                            jerk_cell(s.jerk[b]) if b in s.jerk else "no run yet",
                            *([f"{sum(s.jerk[g]) / len(s.jerk[g]) / (sum(s.jerk[b]) / len(s.jerk[b])):.2f}",
-                              f"{d.delta:+.3f}", f"[{d.low:+.3f}, {d.high:+.3f}]",
-                              f"{1 - d.p_improve:.2f}", smooth_verdict(d)] if d else ["—"] * 5)]
-                          for g, b, d in groups], [False, False, True, True, True, True, False, True, False])]
+                              f"{d.delta:+.3f}", f"{d.p:.2f}", smooth_verdict(d)] if d else ["—"] * 4)]
+                          for g, b, d in groups], [False, False, True, True, True, True, True, False])]
     out += [*s.figures, ""] if s.figures else []
     return out + (["Not run yet: " + "; ".join(s.missing) + ".", ""] if s.missing else [])

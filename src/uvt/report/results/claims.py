@@ -15,12 +15,35 @@ import numpy as np
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 from uvt.report.compare import cell_difference, match_methods
 from uvt.report.layout import markdown
-from uvt.report.results.analysis import MEASURES, AnalysisSection, fmt, smooth_verdict
+from uvt.report.results.analysis import MEASURES, AnalysisSection, smooth_verdict
 from uvt.report.results.sections import Page, ReportSection, cell_name, interval, points
 from uvt.report.runs import ReportError
-from uvt.report.stats import HIGHER, LOWER, UNRESOLVED, ruled_out, seed_difference
+from uvt.report.stats import HIGHER, LOWER, UNRESOLVED, ruled_out, run_test
 
-HEADER = ["claim", "paper", "ours: Δ [95 % CI]", "verdict", "seeds × episodes", "section"]
+HEADER = ["claim", "paper", "ours: Δ [whole-seed CI]", "Welch t-CI", "verdict", "baseline: regime", "cell",
+          "seeds × episodes", "§"]
+FLOOR, CEILING = 0.10, 0.90          # the baseline's success below / above which a difference means less
+FLOOR_ANSWERS = "lifts the policy off the floor sooner"
+
+
+def regime(rate: float) -> str:
+    return "floor" if rate < FLOOR else "ceiling" if rate > CEILING else "band"
+
+
+def trained_of_evaluated(rep) -> tuple[list[str], list[str]] | None:
+    """(evaluated tasks, trained tasks) where a section's runs evaluate fewer tasks than they train on."""
+    for run in rep.used:
+        ev, trained = run.eval_tasks(), run.get("data.tasks")
+        if ev and not trained:
+            from uvt.sim.tasks import get_suite
+
+            try:
+                trained = [t.name for t in get_suite(str(run.get("data.suite")))]
+            except (KeyError, ImportError):
+                return None
+        if ev and trained and set(ev) < set(trained):
+            return list(ev), list(trained)
+    return None
 
 
 def show_filter(want: dict) -> str:
@@ -38,70 +61,110 @@ def _one(labels: dict, want: dict, what: str, where: str) -> str | None:
     return found[0]
 
 
-def _report_claim(c: dict, s: ReportSection, where: str, margin: float | None = None) -> list[str]:
+def _report_claim(c: dict, s: ReportSection, where: str, margin: float | None = None,
+                  exploratory: bool = False) -> dict:
+    """The row's cells of a report claim (``ours``, ``welch``, ``verdict``, ``regime``, ``cell``, ``n``),
+    from the design's runs, or every run when ``exploratory``."""
     rep = s.report
     if rep is None or rep.summary.empty:
-        return ["not run yet", "—", "—"]
+        return {"ours": "not run yet"}
     m, b = _one(rep.labels, c["method"], "method", where), _one(rep.labels, c["baseline"], "baseline", where)
     if m is None or b is None:
         side, want = ("method", c["method"]) if m is None else ("baseline", c["baseline"])
-        return [f"not run yet (no run of the section is the {side} {show_filter(want)})", "—", "—"]
+        return {"ours": f"not run yet (no run of the section is the {side} {show_filter(want)})"}
     suites = list(rep.layout)
     suite = c.get("suite") or (suites[0] if len(suites) == 1 else None)
     if suite not in rep.layout:
         raise ReportError(f"{where}: name the suite ('suite': one of {suites})")
-    steps, budget = rep.layout[suite][1], c.get("budget", "early")
+    rows, summary = s.cells(exploratory)
+    steps, budget = sorted(set(rows["step"])), c.get("budget", "early")
     step = steps[0] if budget == "early" else steps[-1] if budget == "late" else int(budget)
     cell = (c.get("perturbation", NO_PERTURBATION), suite, c.get("task", SUITE_ROW), step)
-    summ = rep.summary.set_index(["method", "perturbation", "suite", "task", "step"])["mean"]
+    summ = summary.set_index(["method", "perturbation", "suite", "task", "step"])["mean"]
     if (m, *cell) not in summ.index or (b, *cell) not in summ.index:
-        return [f"not evaluated yet ({cell_name(cell[0], cell[2], step)})", "—", "—"]
-    d, (ea, eb) = cell_difference(rep.rows, m, b, *cell)
-    return [f"{points(d.delta)} {interval(d.low, d.high)} points ({100 * summ[(m, *cell)]:.1f} vs "
-            f"{100 * summ[(b, *cell)]:.1f}, {cell_name(cell[0], cell[2], step)})",
-            ruled_out(d.verdict, d.low, d.high, margin),
-            f"{d.seeds[0]} × {ea} vs {d.seeds[1]} × {eb}"]
+        return {"ours": f"not evaluated yet ({cell_name(cell[0], cell[2], step)})"}
+    d, (ea, eb) = cell_difference(rows, m, b, *cell)
+    base = summ[(b, *cell)]
+    earlier = [summ[(b, *cell[:3], st)] for st in steps if st < step and (b, *cell[:3], st) in summ.index]
+    late = bool(earlier) and regime(base) != "floor" and base <= earlier[-1]    # the baseline stopped rising
+    sub = trained_of_evaluated(rep)
+    where_ = ("suite" if cell[2] == SUITE_ROW else cell[2]) + (f" of {len(sub[0])} / {len(sub[1])} tasks" if sub
+                                                               else "")
+    verdict = ruled_out(d.verdict, d.low, d.high, margin)
+    iv = interval(d.low, d.high)
+    ours = f"{points(d.delta)}{'' if iv == '—' else ' ' + iv} ({100 * summ[(m, *cell)]:.1f} vs {100 * base:.1f})"
+    return {"ours": ours,
+            "welch": interval(d.t_low, d.t_high), "verdict": verdict,
+            "regime": f"{100 * base:.1f} %: {regime(base)}",
+            "cell": f"{where_}{'' if cell[0] == NO_PERTURBATION else ', ' + cell[0]} @ {step}"
+                    + (" (late)" if late else ""),
+            "n": f"{d.seeds[0]} × {ea} vs {d.seeds[1]} × {eb}", "floor": regime(base) == "floor", "tasks": sub}
 
 
-def _clustering_claim(c: dict, s: AnalysisSection) -> list[str]:
+def _clustering_claim(c: dict, s: AnalysisSection) -> dict:
     rows = [(mu, ma) for _n, lab, mu, ma in s.clustering() if lab == c.get("label", "task")]
     if not rows:
-        return ["not run yet", "—", "—"]
+        return {"ours": "not run yet"}
     diffs = {k: [mu[k] - ma[k] for mu, ma in rows] for k in MEASURES}
-    ours = "; ".join(f"{k.replace('knn_accuracy', 'k-NN accuracy')} {np.mean(diffs[k]):+.3f} "
-                     f"({fmt(np.mean([u[k] for u, _a in rows]))} vs {fmt(np.mean([a[k] for _u, a in rows]))})"
-                     for k in MEASURES)
+    ours = "; ".join(f"{k.replace('knn_accuracy', 'k-NN acc.')} {np.mean(diffs[k]):+.3f}" for k in MEASURES)
     if len(rows) < 2:     # u_t is one MVAE's: its seed-to-seed spread is unknown
         verdict = f"{UNRESOLVED} (1 MVAE)"
     else:
-        v = {seed_difference(diffs[k], [0.0] * len(rows), f"cluster|{k}").verdict for k in MEASURES}
+        v = {run_test([mu[k] for mu, _a in rows], [ma[k] for _u, ma in rows]).verdict for k in MEASURES}
         verdict = v.pop() if len(v) == 1 else UNRESOLVED
-    return [f"{ours}; chance {fmt(rows[0][0].get('knn_chance'))}", verdict,
-            f"{len(rows)} MVAE × {rows[0][0].get('n', '?')} points"]
+    return {"ours": ours, "verdict": verdict, "n": f"{len(rows)} MVAE × {rows[0][0].get('n', '?')} points"}
 
 
-def _smoothness_claim(c: dict, s: AnalysisSection) -> list[str]:
+def _smoothness_claim(c: dict, s: AnalysisSection) -> dict:
     spec = s.spec.get("smoothness_compare") or {}
     g, b = c.get("method") or (spec.get("against") or [None])[0], c.get("baseline") or spec.get("baseline")
     if g not in s.jerk or b not in s.jerk:
-        return ["not run yet", "—", "—"]
-    d = seed_difference(s.jerk[g], s.jerk[b], f"jerk|{g}|{b}")      # the key of AnalysisSection.groups
-    traj = next((m.get("trajectories", "?") for _n, data in s.smoothness for k, m in data.get("table", {}).items()
-                 if not k.startswith("demo")), "?")
+        return {"ours": "not run yet"}
+    d = run_test(s.jerk[g], s.jerk[b])
     mg, mb = np.mean(s.jerk[g]), np.mean(s.jerk[b])
-    return [f"{d.delta:+.3f} [{d.low:+.3f}, {d.high:+.3f}] normalised jerk ({mg:.3f} vs {mb:.3f}, ratio {mg / mb:.2f})",
-            smooth_verdict(d).strip("*"), f"{len(s.jerk[g])} × {traj} vs {len(s.jerk[b])} × {traj} trajectories"]
+    return {"ours": f"jerk {d.delta:+.3f} (ratio {mg / mb:.2f}; permutation p = {d.p:.2f})",
+            "verdict": smooth_verdict(d).strip("*"), "n": f"{len(s.jerk[g])} vs {len(s.jerk[b])} runs"}
 
 
-def claims_table(claims: list[dict], sections: dict, titles: dict, page: Page, spec_path) -> str:
-    body = []
+def _row(c: dict, ours: dict, page: Page, titles: dict, paper: bool = True) -> list[str]:
+    v = ours.get("verdict", "—")
+    return [c["claim"], *([c["paper"]] if paper else []), ours["ours"], ours.get("welch", "—"),
+            f"**{v}**" if v in (HIGHER, LOWER, "smoother", "rougher") else v,
+            ours.get("regime", "—") + (f" ({FLOOR_ANSWERS})" if ours.get("floor") else ""),
+            ours.get("cell", "—"), ours.get("n", "—"), page.ref(c["section"], titles[c["section"]])]
+
+
+def claims_table(claims: list[dict], sections: dict, titles: dict, page: Page, spec_path) -> list[str]:
+    """The claims table (the design's runs), the notes its rows need, and the exploratory table (every run,
+    where a section has runs beyond its declared design)."""
+    body, explore, subsets, beyond = [], [], {}, {}
     for i, c in enumerate(claims):
         where, s = f"{spec_path}: claims[{i}]", sections[c["section"]]
         if isinstance(s, ReportSection):
             ours = _report_claim(c, s, where, page.margin)
+            if ours.get("tasks"):
+                subsets.setdefault(tuple(map(tuple, ours["tasks"])), []).append(c["section"])
+            if s.beyond:
+                beyond[c["section"]] = s.beyond
+                explore.append(_row(c, _report_claim(c, s, where, page.margin, exploratory=True), page, titles,
+                                    paper=False))
         else:
             ours = (_clustering_claim if c["measure"] == "clustering" else _smoothness_claim)(c, s)
-        if ours[1] in (HIGHER, LOWER, "smoother", "rougher"):
-            ours[1] = f"**{ours[1]}**"
-        body.append([c["claim"], c["paper"], *ours, page.link(titles[c["section"]])])
-    return markdown(HEADER, body)
+        body.append(_row(c, ours, page, titles))
+    out = [markdown(HEADER, body)]
+    notes = [f"* A floor row (baseline below {100 * FLOOR:.0f} %) answers whether the method {FLOOR_ANSWERS}; it "
+             "is not a replication of the paper's gain, which starts from a baseline in the band. A budget is "
+             "called late only where the baseline has stopped rising (and is off the floor); else it is named by "
+             "its step."]
+    for (ev, trained), secs in subsets.items():
+        notes.append(f"* {', '.join(page.ref(x, titles[x]) for x in dict.fromkeys(secs))}: the suite cell pools "
+                     f"{len(ev)} of the {len(trained)} trained tasks ({', '.join(ev)})"
+                     + (f", {page.tasks_note}." if page.tasks_note else "."))
+    out += [*notes, ""]
+    if explore:
+        out += ["**Exploratory** (every run, the seeds beyond each section's declared design included: "
+                + "; ".join(f"{page.ref(k, titles[k])}: {', '.join(v)}" for k, v in beyond.items())
+                + "). Seeds added after a look at the results bias these rows; the verdicts above use the "
+                "design's runs only:", "",
+                markdown([h for h in HEADER if h != "paper"], explore)]
+    return out

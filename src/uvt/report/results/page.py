@@ -17,7 +17,7 @@ import uvt.report.power as P
 from uvt.core.fileio import write_text_atomic
 from uvt.core.machine import describe, machine_info
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
-from uvt.report.layout import markdown, short_names
+from uvt.report.layout import markdown
 from uvt.report.results.analysis import analysis_section, render_analysis
 from uvt.report.results.claims import claims_table
 from uvt.report.results.sections import (
@@ -33,23 +33,29 @@ from uvt.report.results.sections import (
 from uvt.report.results.spec import load_spec, power_entries
 from uvt.report.results.times import hms, job_intervals, job_statuses, machine_time, machine_time_line, untimed_done
 from uvt.report.runs import ReportError
-from uvt.report.stats import LEVEL, N_BOOT
+from uvt.report.stats import LEVEL, MIN_SEEDS, N_BOOT
 
 MARGIN_RULE = ("A plain not resolved also says what its interval still rules out at m = {m:g} points (the spec's "
                "`margin`, the smallest difference that matters here): **no gain ≥ m** (the interval ends below +m), "
                "**no loss ≥ m** (it starts above −m), or **within ±m** (both): an underpowered comparison and one "
                "that excludes the paper's size of effect are different answers.")
 
-RULE = (f"A method is compared with its baseline cell by cell (task or suite, perturbation, budget). The verdict "
-        f"reads the {100 * LEVEL:.0f} % interval of the difference of their mean success, with seeds as the unit "
-        f"and trials pooled within a seed, from a two-level bootstrap ({N_BOOT} draws, seeded by the cell's name): "
-        "per task, the seeds are drawn with replacement, independently across tasks (rliable's stratified "
-        "bootstrap, Agarwal et al., NeurIPS 2021), then each drawn seed's episodes with replacement. **higher** / "
-        "**lower**: the interval lies above / below 0; **not resolved**: it holds 0. With one seed on a side the "
-        "seed-to-seed variance is unknown: **not resolved (1 seed)**, whatever the interval (which then holds trial "
-        "noise only). P(method > baseline) is rliable's probability of improvement: per task P(X > Y) + ½ P(X = Y) "
-        "over all pairs of a seed of each, averaged over the tasks. The per-method intervals in the tables are "
-        "Student-t over seeds (one seed: the Wilson interval of its trials, †). Code: uvt/report/stats.py.")
+RULE = (f"A method is compared with its baseline cell by cell (task or suite, perturbation, budget), on the runs "
+        "of the section's declared design (`design:` in the spec: seeds, episodes per task, budgets, fixed before "
+        "the runs); a run beyond it, or added after a look, is shown apart as exploratory. A seed is one policy "
+        f"trained on every task, so it is the unit: each of {N_BOOT} bootstrap draws (seeded by the cell's name) "
+        "takes one set of seed indices for all the tasks of a side, then redraws each drawn seed's episodes "
+        "within every task; with so few seeds the percentile interval's spread is widened to the t quantile "
+        "(Welch's df) and by √(n / (n − 1)) a side (Hesterberg's expanded percentile interval). Beside it: "
+        f"Welch's t-interval over the seeds' suite means. **higher** / **lower**: the whole-seed {100 * LEVEL:.0f} "
+        f"% interval lies above / below 0, with at least {MIN_SEEDS} seeds a side; else **not resolved (n vs m "
+        "seeds)**, whatever the interval. Where both sides ran the same init states (LIBERO's fixed ones), the "
+        "comparison tables add the difference paired by (task, init state), init states as the units: it holds "
+        "no seed-to-seed variance and does not decide. Run-level measures (a policy's jerk) use an exact "
+        "permutation test over the runs (two-sided p < 0.05; 2 runs a side cannot go below p = 1/3). The "
+        "per-method intervals in the tables are Student-t over seeds (one seed: the Wilson interval of its "
+        "trials, †). Code: uvt/report/stats.py; the coverage of the interval is tested on simulated designs with "
+        "a shared seed effect (tests/report/test_stats.py).")
 
 
 def _git_commit(root: Path) -> str | None:
@@ -61,51 +67,61 @@ def _git_commit(root: Path) -> str | None:
     return out.stdout.strip() or None
 
 
+def _design_table(table) -> str:
+    trials = list(dict.fromkeys(table["trials_per_task"]))
+    return markdown(["seeds"] + [f"{t} trials/task" for t in trials],
+                    [[str(k)] + [f"±{100 * r.half_width:.1f}, {100 * r.power:.0f} %" for r in
+                                 g.sort_values("trials_per_task").itertuples()]
+                     for k, g in table.groupby("seeds", sort=True)], [False] + [True] * len(trials))
+
+
 def power_section(pw: dict, s: ReportSection, title: str, page: Page) -> list[str]:
-    """Variance components measured on a section's runs, and the design table they give."""
+    """Variance components measured on a section's runs, the design table they give, and (with
+    ``baseline``) the table for a design at a baseline in that range."""
     if s.report is None or s.report.summary.empty:
         return [f"Not computed: {page.link(title)} has no evaluation yet.", ""]
     task, pert = pw.get("task", SUITE_ROW), pw.get("perturbation", NO_PERTURBATION)
     comp = P.measure(s.report, pw.get("budget", "early"), pw.get("suite"), task, pert)
     cost, d, target = P.measure_cost(s.report), float(pw["difference"]), float(pw.get("power", 0.8))
-    table = P.design(comp, d, pw.get("seeds", P.SEEDS), pw.get("trials_per_task", P.TRIALS), LEVEL, cost)
+    seeds, trials = pw.get("seeds", P.SEEDS), pw.get("trials_per_task", P.TRIALS)
+    table = P.design(comp, d, seeds, trials, LEVEL, cost)
     sd = lambda v: f"{100 * v ** 0.5:.1f}"  # noqa: E731
-    short = short_names(list(comp.per_task["task"]))
     out = [f"Measured on {page.link(title)} ({cell_name(pert, task, comp.step)}: {comp.conditions} methods, "
-            f"{comp.seeds} seeds, {comp.trials} trials per task and seed), each method's own mean removed; the "
-            "model and the estimators are in uvt/report/power.py:", "",
-            markdown(["task", "share of episodes", "seed-to-seed variance sb_t (sd, points)",
-                      "episode variance sw_t (sd, points)"],
-                     [[short[r.task], f"{r.share:.2f}", f"{r.between:.4f} ({sd(r.between)})",
-                       f"{r.within:.4f} ({sd(r.within)})"]
-                      for r in comp.per_task.itertuples()], [False, True, True, True]),
-            f"Pooled over the tasks: **σ²_seed = {comp.seed:.4f}** (sd {sd(comp.seed)} points of a seed's success from "
-            f"training alone) and **σ²_episode = {comp.episode:.4f}** (sd {sd(comp.episode)} points of one episode). "
-            f"With k seeds of m episodes (n a task) a side, the difference of the means varies with Vt = 2 (σ²_seed "
-            f"+ σ²_episode / m) / k. The verdict's bootstrap is wider (it redraws the episodes of seeds whose rates "
-            f"already hold their episode noise, so it errs on the side of *not resolved*): Vb = 2 ((k − 1) / k "
-            f"(σ²_seed + σ²_episode / m) + (n − 1) / n · σ²_episode / m) / k. The table gives ± the expected "
-            f"half-width h = z √Vb of its {100 * LEVEL:.0f} % interval and the power Φ((d − h) / √Vt) to call a true "
-            f"difference d of {100 * d:.0f} points higher:", ""]
-    trials = list(dict.fromkeys(table["trials_per_task"]))
-    out.append(markdown(["seeds"] + [f"{t} trials/task ({t * len(comp.per_task)} episodes)" for t in trials],
-                        [[str(k)] + [f"±{100 * r.half_width:.1f}, {100 * r.power:.0f} %" for r in
-                                     g.sort_values("trials_per_task").itertuples()]
-                         for k, g in table.groupby("seeds", sort=True)], [False] + [True] * len(trials)))
+           f"{comp.seeds} seeds, {comp.trials} trials per task and seed), each method's own mean removed: "
+           f"**σ_seed = {sd(comp.seed)} points** (the seeds' suite rates, less their episode noise: a seed is "
+           f"one policy on every task) and **σ_episode = {sd(comp.episode)} points** (one episode). Per cell: the "
+           f"expected half-width of the verdict's {100 * LEVEL:.0f} % interval (t quantile, df = 2 (k − 1)) and "
+           f"the power to call a true difference of {100 * d:.0f} points higher, k seeds a side (the model: "
+           "uvt/report/power.py):", "", _design_table(table)]
     best = P.cheapest(table, target)
-    now = table[(table["seeds"] == round(comp.seeds / comp.conditions)) & (table["trials_per_task"] == comp.trials)]
-    line = (f"Measured design ({round(comp.seeds / comp.conditions)} seeds × {comp.trials} trials per task): power "
+    k_now = round(comp.seeds / comp.conditions)
+    now = table[(table["seeds"] == k_now) & (table["trials_per_task"] == comp.trials)]
+    line = (f"Measured design ({k_now} seeds × {comp.trials} trials per task): power "
             f"{100 * now['power'].iloc[0]:.0f} %. " if not now.empty else "")
     if best is None:
         line += f"No design of the table reaches {100 * target:.0f} % power."
     else:
         line += (f"**Cheapest design reaching {100 * target:.0f} % power: {int(best.seeds)} seeds × "
-                 f"{int(best.trials_per_task)} trials per task ({int(best.episodes)} episodes per seed and budget)** "
-                 f"per method: ±{100 * best.half_width:.1f} points, power {100 * best.power:.0f} %")
-        line += (f", about {hms(best.cost_s)} of machine time per method (measured on {cost.jobs} timed jobs: "
-                 f"{cost.train_s:.0f} s of training per seed, {cost.episode_s:.1f} s per episode, {cost.budgets} "
-                 "evaluated budgets per run)." if cost else " (no timed job to cost it: fewest seeds, then episodes).")
-    return out + [line, ""]
+                 f"{int(best.trials_per_task)} trials per task** per method (±{100 * best.half_width:.1f} points)")
+        line += (f", about {hms(best.cost_s)} of machine time per method (measured on {cost.jobs} timed jobs)."
+                 if cost else ".")
+    out += [line, ""]
+    if pw.get("baseline"):
+        rates, assumed = pw["baseline"], pw.get("seed_sd")
+        at = P.at_baseline(comp, rates, assumed)
+        which = (f"σ_seed = {sd(at.seed)} points assumed (the spec's `seed_sd`)" if assumed is not None else
+                 f"σ_seed = {sd(at.seed)} points as measured above")
+        out += [f"**The design for a baseline of {100 * min(rates):.0f}–{100 * max(rates):.0f} %**: one episode's "
+                f"variance at its worst there, p (1 − p) with p = {max(min(rates), min(0.5, max(rates))):.2f} "
+                f"(σ_episode = {sd(at.episode)} points), {which}; {len(comp.per_task)} tasks:", ""]
+        for diff in pw.get("differences", [d]):
+            t = P.design(at, float(diff), seeds, trials, LEVEL)
+            b2 = P.cheapest(t, target)
+            out += [f"To resolve {100 * float(diff):.0f} points:", "", _design_table(t),
+                    (f"Fewest seeds, then trials, reaching {100 * target:.0f} % power: {int(b2.seeds)} seeds × "
+                     f"{int(b2.trials_per_task)} trials per task." if b2 is not None else
+                     f"No design of the table reaches {100 * target:.0f} % power."), ""]
+    return out
 
 
 def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str | os.PathLike | None = None,
@@ -116,7 +132,8 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
     spec = load_spec(spec_path)
     path = Path(out) if out is not None else Path(spec.get("out", "docs/results.md"))
     path = path if path.is_absolute() else root / path
-    page = Page(path, root, path.parent / spec.get("files_dir", "results"), margin=spec.get("margin"))
+    page = Page(path, root, path.parent / spec.get("files_dir", "results"), margin=spec.get("margin"),
+                tasks_note=str(spec.get("eval_tasks_note") or ""))
     reports = [s for s in spec["sections"] if s["kind"] == "report"]
     dirs = {s["id"]: kept_dirs(s, root, spec.get("records")) for s in reports}    # every section's runs kept first
     statuses = job_statuses(list(dict.fromkeys(d for ds in dirs.values() for d in ds)))
@@ -139,10 +156,12 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
             "read from the runs' files, except the paper's, which the spec quotes with their source. Page made on: "
             + describe(machine_info()) + ".", "", *text(spec)]
     if spec.get("claims"):
-        head += ["## Claims", "", "One row per claim of the paper: the paper's number, ours (method − baseline, its "
-                 f"{100 * LEVEL:.0f} % interval), the verdict by the rule in [Statistics](#statistics), seeds × "
-                 "episodes per seed of each side, and the section it comes from.", "",
-                 claims_table(spec["claims"], built, titles, page, spec_path)]
+        head += ["## Claims", "", "One row per claim of the paper: the paper's number, ours (method − baseline in "
+                 f"points, the {100 * LEVEL:.0f} % whole-seed interval, both means; Welch's t-interval over the seeds' "
+                 "means beside it) on the runs of the section's declared design, the verdict by the rule in "
+                 "[Statistics](#statistics), the baseline's success and regime, the cell, seeds × episodes per seed "
+                 "of each side, and the section.", "",
+                 *claims_table(spec["claims"], built, titles, page, spec_path), *page.definitions()]
     head += [machine_time_line(machine_time(others), untimed_done(statuses)), "", "## Statistics", "",
              RULE + ("" if page.margin is None else " " + MARGIN_RULE.format(m=100 * page.margin)), ""]
     if powers := power_entries(spec):

@@ -21,6 +21,7 @@ from uvt.report.records import keep
 from uvt.report.results.times import job_times, times_line
 from uvt.report.runs import ReportError
 from uvt.report.stats import HIGHER, LOWER, ruled_out
+from uvt.report.table import summarize
 
 
 def points(x: float) -> str:
@@ -28,7 +29,7 @@ def points(x: float) -> str:
 
 
 def interval(lo: float, hi: float) -> str:
-    return f"[{points(lo)}, {points(hi)}]"
+    return "—" if lo != lo or hi != hi else f"[{points(lo)}, {points(hi)}]"      # nan: no interval
 
 
 def anchor(title: str) -> str:
@@ -54,12 +55,22 @@ class Page:
     files: Path                                   # docs/results/: each section's own files
     shown: list[tuple] = field(default_factory=list)     # (kind, suite, perturbation, row items, section title)
     margin: float | None = None                   # the spec's `margin`: what an unresolved interval rules out
+    tasks_note: str = ""                          # the spec's `eval_tasks_note`: why a suite evaluates some tasks
+    refs: dict[str, str] = field(default_factory=dict)   # short link -> anchor, listed once under the claims
 
     def rel(self, p: Path) -> str:
         return os.path.relpath(Path(p).resolve(), self.path.parent.resolve()).replace(os.sep, "/")
 
     def link(self, title: str) -> str:
         return f"[{title}](#{anchor(title)})"
+
+    def ref(self, key: str, title: str) -> str:
+        """A short reference-style link ``[key]`` to a section (``definitions`` lists its target)."""
+        self.refs[key] = anchor(title)
+        return f"[{key}]"
+
+    def definitions(self) -> list[str]:
+        return [f"[{k}]: #{a}" for k, a in self.refs.items()] + [""] if self.refs else []
 
     def unrepeated(self, t: Table, title: str) -> tuple[list[list[str]], list[tuple[str, str]]]:
         """The rows of ``t`` not shown yet, and (row, earlier section) for those left out; registers them."""
@@ -81,8 +92,32 @@ class Page:
 class ReportSection:
     spec: dict
     report: Report | None            # None: nothing run yet
-    comparisons: pd.DataFrame | None
+    comparisons: pd.DataFrame | None  # on the design's runs (confirmatory)
     times: dict | None
+    rows: pd.DataFrame | None = None     # the design's rows (all rows where no design is declared)
+    summary: pd.DataFrame | None = None  # and their summary over seeds
+    beyond: list[str] = field(default_factory=list)   # the runs outside the design, e.g. "uvt / ... seed 2"
+
+    def cells(self, exploratory: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """(rows, summary) a verdict reads: the design's runs, or every run (exploratory)."""
+        return (self.report.rows, self.report.summary) if exploratory or self.rows is None else \
+            (self.rows, self.summary)
+
+
+def design_rows(rep: Report, design: Mapping | None) -> tuple[pd.DataFrame, list[str]]:
+    """The rows of the runs the declared ``design`` names (its seeds, budgets and episodes per task), and
+    the runs left out as beyond it. No design: every row, nothing left out."""
+    rows = rep.rows
+    if not design:
+        return rows, []
+    seeds, budgets, ept = design["seeds"], design.get("budgets"), design.get("episodes_per_task")
+    unperturbed = rows[(rows["perturbation"] == NO_PERTURBATION) & (rows["task"] != SUITE_ROW)]
+    other_trials = {r.path for r, n in zip(unperturbed["run"], unperturbed["n_trials"]) if ept and n != ept}
+    keep = rows["seed"].isin(seeds) & rows["run"].map(lambda r: r.path not in other_trials)
+    if budgets:
+        keep &= rows["step"].isin(budgets)
+    out = {(m, s): None for m, s, k in zip(rows["method"], rows["seed"], keep) if not k}
+    return rows[keep], [f"`{m}` seed {s}" for m, s in out]
 
 
 def has_runs(d: Path) -> bool:
@@ -122,12 +157,14 @@ def report_section(sec: dict, dirs: list[Path], page: Page, others: list, progre
         f" --out {os.path.relpath(out, page.root)}"
     rep = build_report(present, out, ignore=tuple(sec.get("ignore", [])), command=command, progress=progress,
                        root=page.root)
+    rows, beyond = design_rows(rep, sec.get("design"))
+    summary = summarize(rows, rep.extras, rep.methods)
     spec, comps = sec.get("compare"), None
-    if spec and not rep.summary.empty:
-        comps = compare(rep.summary, rep.rows, rep.labels, spec.get("baseline") or {}, spec.get("against") or [],
+    if spec and not summary.empty:
+        comps = compare(summary, rows, rep.labels, spec.get("baseline") or {}, spec.get("against") or [],
                         within=tuple(spec.get("within", ["head"])), tasks=spec.get("tasks"),
                         perturbations=spec.get("perturbations"))
-    return ReportSection(sec, rep, comps, job_times(rep.runs, others))
+    return ReportSection(sec, rep, comps, job_times(rep.runs, others), rows, summary, beyond)
 
 
 def cell_name(perturbation: str, task: str, step: int) -> str:
@@ -182,19 +219,24 @@ def render_comparisons(comps: pd.DataFrame | None, margin: float | None = None) 
     if comps.empty:
         return ["**Comparisons:** none yet (a method and its baseline must both have evaluated a cell).", ""]
     v = comps["verdict"]
-    out = [f"**Comparisons**, method − baseline per cell ({len(comps)} cells: {(v == HIGHER).sum()} higher, "
-           f"{(v == LOWER).sum()} lower, {(~v.isin([HIGHER, LOWER])).sum()} not resolved; the rule: "
-           "[Statistics](#statistics)):", ""]
+    out = [f"**Comparisons** on the design's runs, method − baseline per cell ({len(comps)} cells: "
+           f"{(v == HIGHER).sum()} higher, {(v == LOWER).sum()} lower, {(~v.isin([HIGHER, LOWER])).sum()} not "
+           "resolved; the rule: [Statistics](#statistics)):", ""]
     for (m, b), g in comps.groupby(["method", "baseline"], sort=False):
         out += [f"`{m}` vs `{b}`:", "", markdown(
-            ["cell", "method", "baseline", "seeds × episodes", "Δ (points)", "95 % CI of Δ", "P(method > baseline)",
-             "verdict"],
+            ["cell", "method", "baseline", "seeds × episodes", "Δ", "whole-seed CI", "Welch t-CI",
+             "paired by init state", "verdict"],
             [[cell_name(r.perturbation, r.task, r.step), f"{100 * r.mean:.1f}", f"{100 * r.base_mean:.1f}",
               f"{r.seeds} × {r.episodes} vs {r.base_seeds} × {r.base_episodes}", points(r.delta),
-              interval(r.low, r.high), f"{r.p_improve:.2f}", f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER)
-              else ruled_out(r.verdict, r.low, r.high, margin)] for r in g.itertuples()],
-            [False, True, True, False, True, False, True, False])]
+              interval(r.low, r.high), interval(r.t_low, r.t_high), paired_text(r.paired),
+              f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER) else ruled_out(r.verdict, r.low, r.high, margin)]
+             for r in g.itertuples()],
+            [False, True, True, False, True, False, False, False, False])]
     return out
+
+
+def paired_text(p) -> str:
+    return "—" if p is None else f"{points(p.delta)} {interval(p.low, p.high)} ({p.units} states)"
 
 
 # -- run sections --------------------------------------------------------------------------------------

@@ -26,6 +26,24 @@ def _budget(where: str, b) -> None:
         raise ReportError(f"{where}: budget {b!r}; valid: early, late or a training step")
 
 
+def _ints(v) -> bool:
+    return isinstance(v, list) and bool(v) and all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+
+
+def _design(where: str, d) -> None:
+    """A comparison's design, declared before its runs: the seeds (required), episodes per task, budgets."""
+    if d is None:
+        return
+    if not isinstance(d, dict) or not _ints(d.get("seeds")):
+        raise ReportError(f"{where}: 'design' must be a mapping with 'seeds': a list of integers "
+                          f"(and optionally episodes_per_task, budgets, note), got {d!r}")
+    ept, budgets = d.get("episodes_per_task"), d.get("budgets")
+    if ept is not None and not (isinstance(ept, int) and ept > 0):
+        raise ReportError(f"{where}: design.episodes_per_task must be a positive integer, got {ept!r}")
+    if budgets is not None and not _ints(budgets):
+        raise ReportError(f"{where}: design.budgets must be a list of training steps, got {budgets!r}")
+
+
 def load_spec(path: str | os.PathLike) -> dict:
     path = Path(path)
     if not path.is_file():
@@ -54,6 +72,7 @@ def load_spec(path: str | os.PathLike) -> dict:
         kinds[sec["id"]] = sec["kind"]
         if not sec.get(KINDS[sec["kind"]]):
             raise ReportError(f"{where}: a {sec['kind']} section needs '{KINDS[sec['kind']]}'")
+        _design(where, sec.get("design"))
         bad = [t for t in sec.get("tables", []) if t not in TABLES]
         if bad:
             raise ReportError(f"{where}: tables {bad}; valid: {', '.join(TABLES)}")
@@ -81,6 +100,13 @@ def load_spec(path: str | os.PathLike) -> dict:
         _budget(where, pw.get("budget", "early"))
         if not 0 < float(pw["difference"]) < 1 or not 0 < float(pw.get("power", 0.8)) < 1:
             raise ReportError(f"{where}: difference and power are fractions in (0, 1) (0.15 = 15 points)")
+        fractions = [*pw.get("baseline", []), *pw.get("differences", []),
+                     *([pw["seed_sd"]] if pw.get("seed_sd") is not None else [])]
+        if not all(isinstance(x, (int, float)) and 0 < x < 1 for x in fractions):
+            raise ReportError(f"{where}: baseline, differences and seed_sd are fractions in (0, 1), got "
+                              f"{fractions}")
+        if any(k < 2 for k in pw.get("seeds", [2])):
+            raise ReportError(f"{where}: seeds of a design are at least 2 a side, got {pw['seeds']}")
     return spec
 
 
