@@ -168,6 +168,8 @@ power:
   - section: target_ablation
     budget: early
     power: 0.8
+    seeds: [3, 4, 6, 10]
+    trials_per_task: [10, 20, 50]
 
 sections:
   - id: default_run
@@ -274,7 +276,6 @@ sections:
         python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero
         run_name=libero_uvt_l1_release_vla_adapter_s1 seed=1 target.align_loss=l1 target.decode_weight=1.0
         policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
-    outcomes: true
     design: {seeds: [0, 1], episodes_per_task: 10, budgets: [2000, 4000]}
     compare:
       baseline: {target.align_loss: "null"}
@@ -293,7 +294,6 @@ sections:
     title: "LIBERO-Spatial scenes: the flow-matching head (Table I's other head)"
     dirs: [outputs/sweeps/libero_heads]
     tables: [III]
-    outcomes: true
     design: {seeds: [0, 1, 2], episodes_per_task: 10, budgets: [2000, 4000]}
     compare:
       baseline: {target: action}
@@ -438,15 +438,12 @@ sections:
       The same regression-head policies evaluated under the seven conditions of eval=perturbed (none, and
       six perturbations of camera, lighting, colours, robot initial state, language and sensor noise;
       docs/perturbations.md) at both budgets, fewer trials per condition (the sweep's yaml says how many).
-      The paper's claim is that u_t makes the policy more robust to such shifts.
-      **The perturbed columns of this section are not valid measurements.** An env worker keeps one env
-      per task, and robosuite never makes an env's GL context current before rendering, so once a worker
-      had built the env of a later task every earlier task it came back to was drawn with the later one's
-      meshes. eval=perturbed runs every task once per condition, so each condition after the first
-      (none) revisited Lift and Stack with Door's context. Found and fixed on 2026-12-18
-      (uvt.sim.env.SimEnv.render_images makes the env's context current; tests/sim/test_env.py); the
-      none column, rendered before any revisit, stands. The sweep must run again before it says
-      anything about robustness.
+      The paper's claim is that u_t makes the policy more robust to such shifts. Only the none condition
+      is a valid measurement (below); the sweep must run again before it says anything about robustness.
+    invalid_perturbed: >-
+      they were rendered with the wrong GL context (an env worker revisiting a task drew it with a later
+      task's meshes; fixed on 2026-12-18 in uvt.sim.env.SimEnv.render_images, tests/sim/test_env.py), so
+      every perturbed column of this sweep is invalid; the none column, rendered before any revisit, stands.
 
   - id: bimanual
     kind: report

@@ -31,6 +31,9 @@ def _sweep(root):
             (d / "checkpoints" / "last.ckpt").write_bytes(b"\0" * 4096)   # not kept
             (d / "analysis").mkdir()
             (d / "analysis" / "smoothness.json").write_text('{"jerk": 1.0}')
+            (d / "logs").mkdir()             # the validation curve, as the CSV logger writes it
+            (d / "logs" / "metrics.csv").write_text("step,policy/val/loss\n4,0.9\n8,0.7\n")
+            (d / "logs" / "hparams.yaml").write_text("{}\n")                # not kept
     mr = _compose(BASE, hydra=True)
     mr.hydra.sweeper.params = {"target": "action,uvt"}
     mr.hydra.overrides.task = [*BASE, "seed=0,1"]
@@ -50,11 +53,13 @@ def test_a_record_gives_the_report_the_same_numbers_and_keeps_no_checkpoint(tmp_
     job = rec / f"{PREFIX},seed=0,target=uvt"
     assert sorted(map(str, kept_files(job))) == sorted([".hydra/config.yaml", ".hydra/overrides.yaml",
                                                         "analysis/smoothness.json", "eval/results_4.csv",
+                                                        "logs/metrics.csv",
                                                         "eval/results_4.md", "eval/results_4_episodes.csv",
                                                         "eval/results_8.csv", "eval/results_8.md",
                                                         "eval/results_8_episodes.csv", "metrics.json",
                                                         "status.json"])
     assert not (job / "checkpoints").exists() and (rec / "multirun.yaml").is_file()
+    assert (job / "logs" / "metrics.csv").read_text().splitlines()[-1] == "8,0.7"     # the curve can be read back
     a = build_report([live], tmp_path / "ra")
     shutil.rmtree(tmp_path / "outputs")                     # the machine is gone: the records remain
     b = build_report([rec], tmp_path / "rb")

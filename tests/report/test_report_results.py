@@ -123,7 +123,7 @@ def test_claims_table_names_the_paper_ours_the_regime_and_the_verdict(repo):
     # two seeds a side never decide, whatever the interval
     assert early[4] == "not resolved (2 vs 2 seeds)" and early[7] == "2 × 20 vs 2 × 20"
     base = 100 * sum(_suite("action", 4)) / 2
-    assert early[5] == f"{base:.1f} %: band" and early[6] == "suite @ 4" and early[8] == "[abl]"
+    assert early[5] == f"{base:.1f} % band" and early[6] == "suite @ 4" and early[8] == "[abl]"
     lift_diff = 100 * (sum(COUNTS[("uvt", s, 8)]["Lift"][1] + 0.5 * COUNTS[("uvt", s, 8)]["Lift"][2] for s in (0, 1))
                        - sum(COUNTS[("action", s, 8)]["Lift"][1] + 0.5 * COUNTS[("action", s, 8)]["Lift"][2]
                              for s in (0, 1))) / 20
@@ -144,6 +144,7 @@ def test_a_declared_design_keeps_the_runs_beyond_it_apart(repo):
     text = build_results("docs/design.yaml", out=root / "design.md", root=root).read_text()
     claims = text.split("## Claims")[1].split("## Statistics")[0]
     main, explore = claims.split("**Exploratory**")
+    explore = "\n".join(ln if ln.startswith("|") else " ".join(ln.split()) for ln in explore.split("\n\n"))
     early = md_rows(main)[1]
     one = [_score(COUNTS[(t, 0, 4)]) for t in ("uvt", "action")]
     assert early[2].startswith(f"{100 * (one[0] - one[1]):+.1f} (") and early[3] == "—"    # one seed: no interval
@@ -230,7 +231,7 @@ def test_report_section_tables_times_and_verdicts(repo):
     assert (root / "docs" / "results" / "abl" / "report.md").is_file()
     assert "(results/abl/success_vs_step.png)" in sec
     # provenance is the section's footnote; wall time: the jobs' total_seconds (both attempts)
-    note = next(line for line in sec.splitlines() if line.startswith("[^abl]: "))
+    note = " ".join(sec.split("[^abl]: ")[1].split())         # wrapped at 120 characters: joined again
     assert "**13 min 22 s** summed over the jobs that ended (4 done)" in note      # 2 x (200 + 201) s
     assert "2 cores of Test CPU, no GPU (host box) — 4 job(s)" in note
     assert "ran while another job ran" not in sec           # the fixture's jobs ran one after the other
@@ -238,11 +239,16 @@ def test_report_section_tables_times_and_verdicts(repo):
     uvt8, act8 = _suite("uvt", 8), _suite("action", 8)
     assert f"{100 * sum(uvt8) / 2:.1f} [" in sec
     comps = md_rows(sec.split("**Comparisons**")[1])
-    assert comps[0][:5] == ["cell", "method", "baseline", "seeds × episodes", "Δ"]
-    row = next(r for r in comps if r[0] == "suite @ 8")
-    assert row[1:3] == [f"{100 * sum(uvt8) / 2:.1f}", f"{100 * sum(act8) / 2:.1f}"]
-    assert row[4] == f"{100 * (sum(uvt8) - sum(act8)) / 2:+.1f}"
-    assert len([r for r in comps if r[0].startswith("suite @")]) == 2    # tasks: ["(suite)"] only
+    assert comps[0] == ["method − baseline", "cell", "Δ", "whole-seed CI", "Welch t-CI", "paired by init state",
+                        "verdict"]
+    row = next(r for r in comps if r[1] == "suite @ 8")
+    assert row[0] == "`uvt+univla_like / flow_matching` − `action / flow_matching`"
+    assert row[2] == f"{100 * (sum(uvt8) - sum(act8)) / 2:+.1f}" and row[6] == "not resolved (2 vs 2 seeds)"
+    # both sides ran the same 2 tasks x 10 init states: the paired difference has the same mean, 20 units
+    assert float(row[5].split()[0]) == pytest.approx(float(row[2]), abs=0.11) and row[5].endswith("(20)")
+    assert len([r for r in comps if r[1].startswith("suite @")]) == 2    # tasks: ["(suite)"] only
+    csv = (root / "docs" / "results" / "abl" / "comparisons.csv").read_text().splitlines()
+    assert csv[0].startswith("method,baseline,perturbation,suite,task,step,mean,base_mean") and len(csv) == 3
 
 
 def test_jobs_run_side_by_side_are_named(tmp_path):
@@ -278,6 +284,19 @@ def test_jobs_run_side_by_side_are_named(tmp_path):
     assert job_intervals(statuses) == others and untimed_done(statuses) == 1
     assert job_times([a, b], others)["side_by_side"] == 2
     assert job_times([a, b])["side_by_side"] == 0   # nothing to compare against
+
+
+def test_resumed_jobs_are_named_in_the_provenance(tmp_path):
+    # the exact-resume work's status.json field (no kept record has it yet): a list of the resumes
+    st = {"state": "done", "seconds": 60.0, "resumes": [{"stage": "policy", "from_step": 2000},
+                                                        {"stage": "lam", "from_step": 300}]}
+    resumed = SimpleNamespace(path=tmp_path / "job_a", status=st, restored=False, metrics={})
+    plain = SimpleNamespace(path=tmp_path / "job_b", status={"state": "done", "seconds": 5.0, "resumes": []},
+                            restored=False, metrics={})
+    t = job_times([resumed, plain])
+    assert t["resumed"] == [("job_a", [("policy", 2000), ("lam", 300)])]
+    assert "Resumed from a checkpoint: job_a (policy from step 2000, lam from step 300)." in times_line(t)
+    assert "Resumed" not in times_line(job_times([plain]))
 
 
 def test_unrun_sweep_and_analysis(repo):
@@ -408,5 +427,18 @@ def test_smoothness_groups_are_compared_by_an_exact_permutation_test_over_runs(t
     assert got["uvt"][6:] == ["0.01", "**smoother**"]     # every uvt run below every action run: p = 2 / 252
     assert got["two_head"][2] == "no run yet"
     three = rows({"action": [2.0, 2.2, 1.8], "uvt": [1.0, 1.1, 0.9]})[1][7]
-    assert three == "not resolved (3 vs 3 runs: p ≥ 0.10 at best)"      # 20 splits cannot reach p < 0.05
-    assert rows({"action": [2.0, 2.2], "uvt": [1.0, 1.2]})[1][7] == "not resolved (2 vs 2 runs: p ≥ 0.33 at best)"
+    assert three == "not resolved (3 vs 3 runs, p ≥ 0.10)"      # 20 splits cannot reach p < 0.05
+    assert rows({"action": [2.0, 2.2], "uvt": [1.0, 1.2]})[1][7] == "not resolved (2 vs 2 runs, p ≥ 0.33)"
+
+
+def test_out_elsewhere_renders_every_section(repo, tmp_path):
+    import shutil
+
+    root, _, text = repo
+    copy = tmp_path / "repo"
+    shutil.copytree(root, copy)
+    shutil.rmtree(copy / "outputs" / "one")          # the analysis outputs are gone: only the kept files remain
+    page = build_results("docs/results.yaml", out=tmp_path / "elsewhere" / "page.md", root=copy).read_text()
+    an = page.split("## Analysis")[1]
+    assert ["one", "task", "u_t", "32", "0.400", "0.900", "0.500", "40"] in md_rows(an)
+    assert "`tsne` of one" not in an and (tmp_path / "elsewhere" / "results" / "analysis" / "one").is_dir()

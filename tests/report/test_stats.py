@@ -108,7 +108,7 @@ def test_probability_of_improvement_is_the_mann_whitney_statistic():
 def test_run_level_measures_use_an_exact_permutation_test_over_runs():
     two = run_test([0.24, 0.24], [0.25, 0.26])            # 2 runs a side: 6 splits, p >= 1/3 whatever the gap
     assert two.min_p == pytest.approx(1 / 3) and two.p == pytest.approx(1 / 3)
-    assert two.verdict == f"{UNRESOLVED} (2 vs 2 runs: p ≥ 0.33 at best)"
+    assert two.verdict == f"{UNRESOLVED} (2 vs 2 runs, p ≥ 0.33)"
     three = run_test([1.0, 1.1, 0.9], [2.0, 2.2, 1.8])    # 20 splits: the most extreme gives p = 0.1
     assert three.p == pytest.approx(0.1) and three.verdict.startswith(UNRESOLVED)
     five = run_test([1.0, 1.1, 0.9, 1.05, 0.95], [2.0, 2.2, 1.8, 2.1, 1.9])

@@ -30,7 +30,8 @@ from uvt.report.runs import ReportError, is_run_dir, load_run
 
 RECORDS_DIR, OUTPUTS_DIR = Path("docs/results/runs"), Path("outputs")
 KEPT = (".hydra/config.yaml", ".hydra/overrides.yaml", "metrics.json", "status.json")
-KEPT_GLOBS = ("eval/results_*.csv", "eval/results_*.md", "analysis/*.json")
+# logs/metrics.csv: the run's validation curve (a few kB), so whether a baseline still improves can be read back
+KEPT_GLOBS = ("eval/results_*.csv", "eval/results_*.md", "analysis/*.json", "logs/metrics.csv")
 
 
 @dataclass

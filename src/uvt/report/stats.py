@@ -184,7 +184,7 @@ class RunTest:
     @property
     def verdict(self) -> str:
         if self.min_p > 1 - LEVEL:
-            return f"{UNRESOLVED} ({self.runs[0]} vs {self.runs[1]} runs: p ≥ {self.min_p:.2f} at best)"
+            return f"{UNRESOLVED} ({self.runs[0]} vs {self.runs[1]} runs, p ≥ {self.min_p:.2f})"
         if self.p > 1 - LEVEL:
             return f"{UNRESOLVED} (p = {self.p:.2f})"
         return HIGHER if self.delta > 0 else LOWER

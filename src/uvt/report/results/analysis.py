@@ -48,7 +48,9 @@ def analysis_section(sec: dict, page: Page) -> AnalysisSection:
     s = AnalysisSection(sec)
     for entry in sec["runs"]:
         name, src = entry["name"], page.root / entry["dir"]
-        dst = page.files / sec["id"] / name
+        dst, canon = page.files / sec["id"] / name, page.kept / sec["id"] / name
+        if canon != dst and canon.is_dir():     # --out elsewhere: start from the files kept beside the page
+            shutil.copytree(canon, dst, dirs_exist_ok=True)
         for what in entry.get("do", ["tsne", "smoothness"]):
             if what == "lam":
                 _lam_metrics(s, name, src, dst, entry["dir"])

@@ -24,6 +24,7 @@ HEADER = ["claim", "paper", "ours: Δ [whole-seed CI]", "Welch t-CI", "verdict",
           "seeds × episodes", "§"]
 FLOOR, CEILING = 0.10, 0.90          # the baseline's success below / above which a difference means less
 FLOOR_ANSWERS = "lifts the policy off the floor sooner"
+FLOOR_SHORT = "off the floor sooner?"        # what a floor row answers, in its cell
 
 
 def regime(rate: float) -> str:
@@ -95,7 +96,7 @@ def _report_claim(c: dict, s: ReportSection, where: str, margin: float | None = 
     ours = f"{points(d.delta)}{'' if iv == '—' else ' ' + iv} ({100 * summ[(m, *cell)]:.1f} vs {100 * base:.1f})"
     return {"ours": ours,
             "welch": interval(d.t_low, d.t_high), "verdict": verdict,
-            "regime": f"{100 * base:.1f} %: {regime(base)}",
+            "regime": f"{100 * base:.1f} % {regime(base)}",
             "cell": f"{where_}{'' if cell[0] == NO_PERTURBATION else ', ' + cell[0]} @ {step}"
                     + (" (late)" if late else ""),
             "n": f"{d.seeds[0]} × {ea} vs {d.seeds[1]} × {eb}", "floor": regime(base) == "floor", "tasks": sub}
@@ -130,7 +131,7 @@ def _row(c: dict, ours: dict, page: Page, titles: dict, paper: bool = True) -> l
     v = ours.get("verdict", "—")
     return [c["claim"], *([c["paper"]] if paper else []), ours["ours"], ours.get("welch", "—"),
             f"**{v}**" if v in (HIGHER, LOWER, "smoother", "rougher") else v,
-            ours.get("regime", "—") + (f" ({FLOOR_ANSWERS})" if ours.get("floor") else ""),
+            ours.get("regime", "—") + (f": {FLOOR_SHORT}" if ours.get("floor") else ""),
             ours.get("cell", "—"), ours.get("n", "—"), page.ref(c["section"], titles[c["section"]])]
 
 
@@ -152,7 +153,8 @@ def claims_table(claims: list[dict], sections: dict, titles: dict, page: Page, s
             ours = (_clustering_claim if c["measure"] == "clustering" else _smoothness_claim)(c, s)
         body.append(_row(c, ours, page, titles))
     out = [markdown(HEADER, body)]
-    notes = [f"* A floor row (baseline below {100 * FLOOR:.0f} %) answers whether the method {FLOOR_ANSWERS}; it "
+    notes = [f"* A floor row (baseline below {100 * FLOOR:.0f} %, above {100 * CEILING:.0f} %: ceiling) answers "
+             f"whether the method {FLOOR_ANSWERS} ({FLOOR_SHORT}); it "
              "is not a replication of the paper's gain, which starts from a baseline in the band. A budget is "
              "called late only where the baseline has stopped rising (and is off the floor); else it is named by "
              "its step."]

@@ -29,6 +29,7 @@ from uvt.report.results.sections import (
     render_run,
     report_section,
     text,
+    wrap_page,
 )
 from uvt.report.results.spec import load_spec, power_entries
 from uvt.report.results.times import hms, job_intervals, job_statuses, machine_time, machine_time_line, untimed_done
@@ -130,10 +131,12 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
     root = Path(root) if root is not None else Path.cwd()
     spec_path = Path(spec_path) if Path(spec_path).is_absolute() else root / spec_path
     spec = load_spec(spec_path)
-    path = Path(out) if out is not None else Path(spec.get("out", "docs/results.md"))
+    canonical = root / spec.get("out", "docs/results.md")
+    path = Path(out) if out is not None else canonical
     path = path if path.is_absolute() else root / path
-    page = Page(path, root, path.parent / spec.get("files_dir", "results"), margin=spec.get("margin"),
-                tasks_note=str(spec.get("eval_tasks_note") or ""))
+    files = spec.get("files_dir", "results")
+    page = Page(path, root, path.parent / files, margin=spec.get("margin"),
+                tasks_note=str(spec.get("eval_tasks_note") or ""), kept=canonical.parent / files)
     reports = [s for s in spec["sections"] if s["kind"] == "report"]
     dirs = {s["id"]: kept_dirs(s, root, spec.get("records")) for s in reports}    # every section's runs kept first
     statuses = job_statuses(list(dict.fromkeys(d for ds in dirs.values() for d in ds)))
@@ -171,7 +174,7 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
         head += ["`uvt.report.power.design(uvt.report.power.measure([dirs]), difference=0.15)` sizes a sweep from "
                  "other runs.", ""]
     page.path.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(page.path, "\n".join(head + body).rstrip() + "\n")
+    write_text_atomic(page.path, "\n".join(wrap_page("\n".join(head + body).split("\n"))).rstrip() + "\n")
     return page.path
 
 

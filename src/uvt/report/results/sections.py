@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,9 +42,40 @@ def commands(cmds: Sequence[str] | None) -> list[str]:
     return ["```bash", *cmds, "```", ""] if cmds else []
 
 
+MARKDOWN_STARTS = ("- ", "+ ", "* ", "#", ">", "|", "=")
+
+
+def wrap(paragraph: str, width: int = 116, indent: str = "") -> list[str]:
+    """A paragraph as lines of at most ``width`` characters (the page reads raw); a line that Markdown
+    would take for a list, heading, quote or table is kept on the line before it."""
+    lines = textwrap.wrap(paragraph, width, break_long_words=False, break_on_hyphens=False,
+                          subsequent_indent=indent)
+    out: list[str] = []
+    for ln in lines:
+        bare = ln.strip()
+        if out and (bare.startswith(MARKDOWN_STARTS) or bare[:3].rstrip(".").isdigit() and ". " in bare[:4]):
+            out[-1] += " " + bare
+        else:
+            out.append(ln)
+    return out
+
+
 def text(sec: Mapping) -> list[str]:
     t = str(sec.get("text") or "").strip()
     return [t, ""] if t else []
+
+
+def wrap_page(lines: list[str]) -> list[str]:
+    """Every prose line of the page wrapped (tables, code, headings, images and link targets kept)."""
+    out, code = [], False
+    for ln in lines:
+        code ^= ln.startswith("```")
+        if code or ln.startswith("```") or len(ln) <= 120 or ln.startswith(("|", "#", "![", "[") ) and \
+                not ln.startswith("[^"):
+            out.append(ln)
+        else:
+            out += wrap(ln, indent="  " if ln.startswith("* ") else "    " if ln.startswith("[^") else "")
+    return out
 
 
 @dataclass
@@ -53,10 +85,14 @@ class Page:
     path: Path
     root: Path
     files: Path                                   # docs/results/: each section's own files
+    kept: Path | None = None                      # where the spec's own page keeps them (--out elsewhere)
     shown: list[tuple] = field(default_factory=list)     # (kind, suite, perturbation, row items, section title)
     margin: float | None = None                   # the spec's `margin`: what an unresolved interval rules out
     tasks_note: str = ""                          # the spec's `eval_tasks_note`: why a suite evaluates some tasks
     refs: dict[str, str] = field(default_factory=dict)   # short link -> anchor, listed once under the claims
+
+    def __post_init__(self):
+        self.kept = self.kept or self.files
 
     def rel(self, p: Path) -> str:
         return os.path.relpath(Path(p).resolve(), self.path.parent.resolve()).replace(os.sep, "/")
@@ -164,6 +200,8 @@ def report_section(sec: dict, dirs: list[Path], page: Page, others: list, progre
         comps = compare(summary, rows, rep.labels, spec.get("baseline") or {}, spec.get("against") or [],
                         within=tuple(spec.get("within", ["head"])), tasks=spec.get("tasks"),
                         perturbations=spec.get("perturbations"))
+    if comps is not None:
+        comparisons_csv(comps.copy(), out / "comparisons.csv")
     return ReportSection(sec, rep, comps, job_times(rep.runs, others), rows, summary, beyond)
 
 
@@ -183,60 +221,83 @@ def render_report(s: ReportSection, page: Page) -> list[str]:
     if rep.summary.empty:
         return out + [f"**Not run yet:** {len(rep.runs)} job director{'y' if len(rep.runs) == 1 else 'ies'}, "
                       "none has evaluated a policy so far.", ""]
+    invalid = sec.get("invalid_perturbed")
     captions = {"III": "Suite success (`{suite}`), mean [95 % CI] over seeds",
-                "I": "Per task and suite average (`{suite}`, {what}), mean [95 % CI] over seeds",
                 "perturbation": "Suite success by perturbation (`{suite}`)"}
     for kind in sec.get("tables") or ["III"]:
-        for t in rep.tables(kind):
+        if kind == "I":       # per task: too wide to read on the page, a CSV to open
+            out += [f"Per task and suite average, mean and 95 % CI over seeds{note}: "
+                    f"[table_I.csv]({page.rel(rep.files['table_I'])}).", ""]
+            note = ""
+            continue
+        for t in rep.tables(kind) if not (invalid and kind == "perturbation") else []:
             body, dropped = page.unrepeated(t, sec["title"])
-            what = "unperturbed" if t.perturbation == NO_PERTURBATION else "all perturbations pooled"
-            out += [captions[kind].format(suite=t.suite, what=what) + note + ":", ""]
+            out += [captions[kind].format(suite=t.suite) + note + ":", ""]
             note = ""
             out += [markdown(t.header, body, t.right)] if body else []
             if dropped:
                 where = dict.fromkeys(s for _r, s in dropped)
                 out += ["Not repeated here, as in " + ", ".join(page.link(w) for w in where) + ": the rows "
                         + ", ".join(f"`{r}`" for r, _s in dropped) + ".", ""]
+    if invalid:
+        out += [f"**Perturbed numbers not shown:** {invalid}", ""]
     for key, caption in (("plot", "success vs training step"), ("plot_perturbed", "perturbed, pooled")):
-        if key in rep.files:
+        if key in rep.files and not (invalid and key == "plot_perturbed"):
             out += [f"![{caption}]({page.rel(rep.files[key])})", ""]
-    out += render_comparisons(s.comparisons, page.margin)
+    comps = s.comparisons
+    if comps is not None and invalid:
+        comps = comps[comps["perturbation"] == NO_PERTURBATION]
+    out += render_comparisons(comps, page.margin, page.rel(rep.out / "comparisons.csv"))
+    if s.beyond:
+        out += ["Beyond the declared design (exploratory: in the claims' exploratory table, not in these "
+                "verdicts): " + ", ".join(s.beyond) + ".", ""]
+    if "outcomes" in rep.files and not sec.get("outcomes"):
+        out += [f"How the episodes end: [outcomes.csv]({page.rel(rep.files['outcomes'])}).", ""]
     if sec.get("outcomes"):
         for suite, (header, body, right) in rep.outcome_tables():
             out += [f"How the episodes end (`{suite}`, unperturbed, seeds pooled), % of each method's episodes:", "",
                     markdown(header, body, right)]
     n = len(rep.issues)
-    out += [f"[^{sec['id']}]: Read {len(rep.runs)} run(s), {sum(r.state == 'done' for r in rep.runs)} finished; "
-            f"full report: [{page.rel(rep.files['report'])}]({page.rel(rep.files['report'])}) (tables as CSV next to "
-            f"it). {times_line(s.times)} Missing or unfinished: {n} entr{'y' if n == 1 else 'ies'}"
-            + (" (listed in the report's last section)." if n else "."), ""]
-    return out
+    foot = (f"[^{sec['id']}]: Read {len(rep.runs)} run(s), {sum(r.state == 'done' for r in rep.runs)} finished; "
+            f"full report: [{page.rel(rep.files['report'])}]({page.rel(rep.files['report'])}) (tables as CSV next "
+            f"to it). {times_line(s.times)} Missing or unfinished: {n} entr{'y' if n == 1 else 'ies'}"
+            + (" (listed in the report's last section)." if n else "."))
+    return out + [foot, ""]
 
 
-def render_comparisons(comps: pd.DataFrame | None, margin: float | None = None) -> list[str]:
+def comparisons_csv(comps: pd.DataFrame, path: Path) -> None:
+    """Every cell's comparison, the paired difference in its own columns."""
+    p = comps.pop("paired") if "paired" in comps else pd.Series([None] * len(comps))
+    for k in ("delta", "low", "high", "units"):
+        comps[f"paired_{k}"] = [getattr(x, k) if x is not None else None for x in p]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    comps.to_csv(path, index=False, lineterminator="\r\n")
+
+
+def render_comparisons(comps: pd.DataFrame | None, margin: float | None = None, csv: str | None = None) -> list[str]:
+    """The suite cells' comparisons (every cell: the CSV)."""
     if comps is None:
         return []
     if comps.empty:
         return ["**Comparisons:** none yet (a method and its baseline must both have evaluated a cell).", ""]
     v = comps["verdict"]
-    out = [f"**Comparisons** on the design's runs, method − baseline per cell ({len(comps)} cells: "
+    out = [f"**Comparisons** on the design's runs, method − baseline ({len(comps)} cells: "
            f"{(v == HIGHER).sum()} higher, {(v == LOWER).sum()} lower, {(~v.isin([HIGHER, LOWER])).sum()} not "
-           "resolved; the rule: [Statistics](#statistics)):", ""]
-    for (m, b), g in comps.groupby(["method", "baseline"], sort=False):
-        out += [f"`{m}` vs `{b}`:", "", markdown(
-            ["cell", "method", "baseline", "seeds × episodes", "Δ", "whole-seed CI", "Welch t-CI",
-             "paired by init state", "verdict"],
-            [[cell_name(r.perturbation, r.task, r.step), f"{100 * r.mean:.1f}", f"{100 * r.base_mean:.1f}",
-              f"{r.seeds} × {r.episodes} vs {r.base_seeds} × {r.base_episodes}", points(r.delta),
-              interval(r.low, r.high), interval(r.t_low, r.t_high), paired_text(r.paired),
-              f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER) else ruled_out(r.verdict, r.low, r.high, margin)]
-             for r in g.itertuples()],
-            [False, True, True, False, True, False, False, False, False])]
+           "resolved; the rule: [Statistics](#statistics)" + (f"; every cell: [comparisons.csv]({csv})" if csv else "")
+           + "), suite cells:", ""]
+    suite = comps[comps["task"] == SUITE_ROW]
+    header = ["method − baseline", "cell", "Δ", "whole-seed CI", "Welch t-CI", "paired by init state", "verdict"]
+    out += [markdown(header,
+                     [[f"`{r.method}` − `{r.baseline}`", cell_name(r.perturbation, r.task, r.step), points(r.delta),
+                       interval(r.low, r.high), interval(r.t_low, r.t_high), paired_text(r.paired),
+                       f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER) else
+                       ruled_out(r.verdict, r.low, r.high, margin)] for r in suite.itertuples()],
+                     [False, False, True, False, False, False, False])]
     return out
 
 
 def paired_text(p) -> str:
-    return "—" if p is None else f"{points(p.delta)} {interval(p.low, p.high)} ({p.units} states)"
+    return "—" if p is None else f"{points(p.delta)} {interval(p.low, p.high)} ({p.units})"
 
 
 # -- run sections --------------------------------------------------------------------------------------

@@ -66,9 +66,12 @@ def job_times(runs, others: Sequence[tuple[str, str, str, str]] = ()) -> dict:
     ``seconds``), first start, last finish, machines, restored records, and how many ran while another
     job of ``others`` ran on the same host."""
     t = {"seconds": 0.0, "jobs": 0, "failed": 0, "started": [], "finished": [], "machines": {}, "partly_timed": 0,
-         "restored": 0, "side_by_side": 0}
+         "restored": 0, "side_by_side": 0, "resumed": []}
     for r in runs:
         st, secs = r.status or {}, (r.status or {}).get("total_seconds", (r.status or {}).get("seconds"))
+        if st.get("resumes"):      # [{"stage": ..., "from_step": ...}]: the job continued from a checkpoint
+            t["resumed"].append((Path(r.path).name, [(str(x.get("stage", "?")), x.get("from_step"))
+                                                     for x in st["resumes"]]))
         if r.restored:
             t["restored"] += 1
             continue
@@ -112,6 +115,10 @@ def times_line(t: dict) -> str:
                  "than the elapsed time)")
     line += "." + (" Ran on: " + "; ".join(f"{k} — {v} job(s)" for k, v in t["machines"].items()) + "."
                    if t["machines"] else "")
+    if t.get("resumed"):
+        line += " Resumed from a checkpoint: " + "; ".join(
+            f"{name} ({', '.join(f'{stage} from step {step}' for stage, step in stages)})"
+            for name, stages in t["resumed"]) + "."
     return line + restored
 
 
