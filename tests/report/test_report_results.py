@@ -102,7 +102,7 @@ def test_page_layout_and_run_section(repo):
     run = md_rows(text.split("## Default run")[1].split("## Ablation")[0])
     assert ["demos", "computed", "12"] in run and ["policy", "cache hit", "3"] in run
     assert ["**sum**", "", "**15**"] in run
-    assert "| Lift | 55.0 % |" in text and "[results_8.md](results/default_run/results_8.md)" in text
+    assert "[8 steps](results/default_run/results_8.md)" in text       # the evaluation tables, linked
     top = text.split("## Default run")[0]
     assert re.search(r"Compute: the \d+ timed jobs on this page ran \*\*[^*]+\*\* of machine time", top)
 
@@ -185,7 +185,7 @@ def test_a_margin_qualifies_every_plain_not_resolved(repo, monkeypatch):
     del spec["power"]["difference"]
     (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
     text = build_results("docs/margin.yaml", out=root / "margin.md", root=root).read_text()
-    assert "true difference of 30 points higher" in text
+    assert "true difference of 30 points higher" in " ".join(text.split())
     spec["margin"] = 15
     (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
     with pytest.raises(ReportError, match="'margin' must be a success-rate difference in \\(0, 1\\)"):
@@ -197,16 +197,17 @@ def test_power_section_is_computed_from_the_runs(repo):
     from uvt.report.power import design, measure
 
     root, _, text = repo
-    st = text.split("### How many seeds and episodes")[1].split("## Default run")[0]
+    st = " ".join(text.split("### How many seeds and episodes")[1].split("## Default run")[0].split(" "))
+    flat = " ".join(st.split())
     comp = measure(collect([root / "outputs" / "sweeps" / "abl"]), "early")
     sd = lambda v: f"{100 * v ** 0.5:.1f}"  # noqa: E731
-    assert f"σ_seed = {sd(comp.seed)} points" in st and f"σ_episode = {sd(comp.episode)} points" in st
+    assert f"σ_seed = {sd(comp.seed)} points" in flat and f"σ_episode = {sd(comp.episode)} points" in flat
     table = design(comp, 0.15, [2, 3, 40], [10, 100])
     rows = {r[0]: r[1:] for r in md_rows(st) if r[0].isdigit()}
     assert sorted(rows, key=int) == ["2", "3", "40"]
     r = table[(table.seeds == 40) & (table.trials_per_task == 100)].iloc[0]
     assert rows["40"][1] == f"±{100 * r.half_width:.1f}, {100 * r.power:.0f} %"
-    assert "Measured design (2 seeds × 10 trials per task)" in st and "Cheapest design reaching 80 % power" in st
+    assert "Measured design (2 seeds × 10 trials per task)" in flat and "Cheapest design reaching 80 % power" in flat
 
 
 def test_power_may_be_a_list_one_calculation_per_entry(repo):
@@ -217,11 +218,11 @@ def test_power_may_be_a_list_one_calculation_per_entry(repo):
                      {"section": "later", "difference": 0.15}]
     (root / "docs" / "two_powers.yaml").write_text(yaml.safe_dump(spec))
     text = build_results("docs/two_powers.yaml", out=root / "two_powers.md", root=root).read_text()
-    st = text.split("## Statistics")[1].split("## Default run")[0]
+    st = " ".join(text.split("## Statistics")[1].split("## Default run")[0].split())
     assert st.count("### How many seeds and episodes") == 1
-    assert st.count("Measured on [Ablation]") == 2
+    assert st.count("Measured on [abl]") == 2
     assert "true difference of 15 points higher" in st and "true difference of 30 points higher" in st
-    assert "Not computed: [Later sweep](#later-sweep) has no evaluation yet." in st
+    assert "Not computed: [later] has no evaluation yet." in st and "[later]: #later-sweep" in text
 
 
 def test_report_section_tables_times_and_verdicts(repo):
@@ -232,9 +233,9 @@ def test_report_section_tables_times_and_verdicts(repo):
     assert "(results/abl/success_vs_step.png)" in sec
     # provenance is the section's footnote; wall time: the jobs' total_seconds (both attempts)
     note = " ".join(sec.split("[^abl]: ")[1].split())         # wrapped at 120 characters: joined again
-    assert "**13 min 22 s** summed over the jobs that ended (4 done)" in note      # 2 x (200 + 201) s
+    assert "**13 min 22 s** over the jobs that ended (4 done)" in note      # 2 x (200 + 201) s
     assert "2 cores of Test CPU, no GPU (host box) — 4 job(s)" in note
-    assert "ran while another job ran" not in sec           # the fixture's jobs ran one after the other
+    assert "beside another job" not in sec           # the fixture's jobs ran one after the other
     # the suite cell of uvt at step 8 is the mean over seeds of the scores the counts give
     uvt8, act8 = _suite("uvt", 8), _suite("action", 8)
     assert f"{100 * sum(uvt8) / 2:.1f} [" in sec
@@ -242,7 +243,7 @@ def test_report_section_tables_times_and_verdicts(repo):
     assert comps[0] == ["method − baseline", "cell", "Δ", "whole-seed CI", "Welch t-CI", "paired by init state",
                         "verdict"]
     row = next(r for r in comps if r[1] == "suite @ 8")
-    assert row[0] == "`uvt+univla_like / flow_matching` − `action / flow_matching`"
+    assert row[0] == "uvt+univla_like − action"          # the head both use is left out
     assert row[2] == f"{100 * (sum(uvt8) - sum(act8)) / 2:+.1f}" and row[6] == "not resolved (2 vs 2 seeds)"
     # both sides ran the same 2 tasks x 10 init states: the paired difference has the same mean, 20 units
     assert float(row[5].split()[0]) == pytest.approx(float(row[2]), abs=0.11) and row[5].endswith("(20)")
@@ -273,7 +274,7 @@ def test_jobs_run_side_by_side_are_named(tmp_path):
     assert t["side_by_side"] == 1 and t["jobs"] == 3
     assert t["machines"] == {"2 cores of Test CPU (torch on 1 thread), no GPU (host box)": 1,
                              "2 cores of Test CPU, no GPU (host box)": 1, "2 cores of Test CPU, no GPU (host other)": 1}
-    assert "1 job(s) ran while another job ran on the same machine" in times_line(t)
+    assert "(3 done), 1 beside another job" in times_line(t)
     # machine time: a and b overlap (00:00-01:30 on box), c follows (to 02:00), d runs on another host
     spent = machine_time(others + others[:1])            # a job listed twice (two sections) counts once
     assert spent == {"jobs": 4, "hosts": 2, "summed": (60 + 60 + 30 + 10) * 60.0, "machine": (120 + 10) * 60.0}
@@ -306,9 +307,10 @@ def test_unrun_sweep_and_analysis(repo):
     an = text.split("## Analysis")[1]
     assert ["one", "task", "u_t", "32", "0.400", "0.900", "0.500", "40"] in md_rows(an)
     assert "the two measures disagree" in an                 # u wins the silhouette, a the k-NN accuracy
-    smooth = md_rows(an.split("Smoothness of the actions")[1])
-    assert smooth[0][-2:] == ["jerk ÷ demos", "high-band ÷ demos"]
-    assert ["one", "policy (uvt target)", "5", "50", "1.000", "0.100", "0.25×", "0.50×"] in smooth
+    assert "[smoothness.csv](results/analysis/smoothness.csv)" in an
+    smooth = (root / "docs" / "results" / "analysis" / "smoothness.csv").read_text().splitlines()
+    assert smooth[0].endswith("jerk ÷ demos,high-band ÷ demos")
+    assert "one,policy (uvt target),5,50,1.000,0.100,0.25×,0.50×" in smooth
     assert (root / "docs" / "results" / "analysis" / "one" / "tsne.json").is_file()    # kept next to the page
     assert "Not run yet: `tsne` of two (`python -m uvt.analysis.tsne run_dir=outputs/two`)" in an
 

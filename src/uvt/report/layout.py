@@ -14,6 +14,7 @@ from uvt.report.table import CI_WILSON
 
 HEADERS = {"target": "target", "lam": "LAM", "head": "head"}
 WILSON_MARK = "†"
+WIDE = 120            # a table wider than this (characters) is written without column padding
 
 
 def pct(x: float) -> str:
@@ -24,8 +25,12 @@ def markdown(header: Sequence[str], body: Sequence[Sequence], right: Sequence[bo
     """A pipe table (tabulate); ``right``: which columns are right-aligned (numbers)."""
     right = right or [False] * len(header)
     df = pd.DataFrame([[str(c).replace("|", "\\|") for c in row] for row in body], columns=list(header))
-    return df.to_markdown(index=False, disable_numparse=True,
-                          colalign=["right" if r else "left" for r in right]) + "\n"
+    md = df.to_markdown(index=False, disable_numparse=True, colalign=["right" if r else "left" for r in right])
+    if max(map(len, md.splitlines())) <= WIDE:
+        return md + "\n"
+    # too wide to read raw whatever its padding: unpadded cells (the same table once rendered)
+    rule = ["---:" if r else ":---" for r in right]
+    return "\n".join("| " + " | ".join(map(str, row)) + " |" for row in [list(df.columns), rule, *df.values]) + "\n"
 
 
 def cell_text(c, n_row: int) -> str:

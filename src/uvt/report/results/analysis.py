@@ -9,6 +9,8 @@ import math
 import shutil
 from dataclasses import dataclass, field
 
+import pandas as pd
+
 from uvt.report.layout import markdown
 from uvt.report.results.sections import Page, commands, text
 from uvt.report.stats import HIGHER, LOWER, RunTest, run_test, student_t_interval
@@ -90,9 +92,11 @@ def _lam_metrics(s: AnalysisSection, name: str, src, dst, where: str) -> None:
         s.missing.append(f"the LAM metrics of {name} (a run of the lam stage: `{where}/metrics.json`)")
 
 
-LAM_COLUMNS = [("codebook usage", "codebook_usage"), ("perplexity", "perplexity"),
-               ("probe R²", "probe_r2"), ("probe R², shuffled codes", "probe_r2_shuffled"), ("NMI", "nmi"),
-               ("NMI, shuffled codes", "nmi_shuffled"), ("recon gap vs shuffled codes", "recon_gap")]
+SMOOTH_COLUMNS = ["run", "series", "trajectories", "steps", "jerk", "high-band", "jerk ÷ demos",
+                  "high-band ÷ demos"]
+LAM_COLUMNS = [("usage", "codebook_usage"), ("perplexity", "perplexity"), ("probe R²", "probe_r2"),
+               ("R², shuffled", "probe_r2_shuffled"), ("NMI", "nmi"), ("NMI, shuffled", "nmi_shuffled"),
+               ("recon gap", "recon_gap")]
 
 
 def fmt(x) -> str:
@@ -124,7 +128,7 @@ def smooth_verdict(d: RunTest) -> str:
 
 def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
     sec = s.spec
-    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"))]
+    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"), page, sec.get("id", "analysis"))]
     if s.tsne:
         rows = [[name, lab, SPACES[k], str(dict(s.tsne)[name]["spaces"][k].get("dim", "?")), fmt(m.get("silhouette")),
                  fmt(m.get("knn_accuracy")), fmt(m.get("knn_chance")), str(m.get("n", "?"))]
@@ -153,15 +157,17 @@ def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
         rows += [[", ".join(names) if len(names) < len(s.smoothness) else f"all {len(names)} runs", *row,
                   "1.00×", "1.00×"]
                  for row, names in demos.items()]
-        out += ["Smoothness of the actions the policy executes open-loop on held-out demos, and of the demos "
-                "themselves (lower = smoother; ÷ demos: relative to the demonstrations'):", "",
-                markdown(["run", "series", "trajectories", "steps", "norm. mean sq. jerk", "high-band energy",
-                          "jerk ÷ demos", "high-band ÷ demos"], rows, [False, False] + [True] * 6)]
+        f = page.files / sec.get("id", "analysis") / "smoothness.csv"   # per run; the page compares groups
+        f.parent.mkdir(parents=True, exist_ok=True)
+        pd.DataFrame(rows, columns=SMOOTH_COLUMNS).to_csv(f, index=False, lineterminator="\r\n")
+        out += [f"Smoothness of the actions each policy executes open-loop on held-out demos, and of the demos "
+                f"themselves (normalised mean squared jerk, high-band energy; lower = smoother), per run: "
+                f"[smoothness.csv]({page.rel(f)}).", ""]
     if s.lam:
-        out += ["The LAMs' codes (uvt.lam.metrics on held-out demos; docs/lam.md): how much action they carry "
-                "(ridge probe to the action chunk, NMI with action clusters, both against shuffled codes) and "
-                "how much better they predict the next frame than a shuffled code (recon gap: PSNR dB for a LAM "
-                "that decodes pixels, feature MSE for one that decodes features):", "",
+        out += ["The LAMs' codes (uvt.lam.metrics on held-out demos; docs/lam.md): codebook usage, the action they "
+                "carry (ridge probe R², NMI with action clusters, each against shuffled codes) and the next-frame "
+                "gain over a shuffled code (recon gap: PSNR dB, or feature MSE for a LAM that decodes features):",
+                "",
                 markdown(["run", *(c for c, _k in LAM_COLUMNS)],
                          [[name, *(fmt(m.get(k)) for _c, k in LAM_COLUMNS)] for name, m in s.lam],
                          [False] + [True] * len(LAM_COLUMNS))]

@@ -24,7 +24,7 @@ HEADER = ["claim", "paper", "ours: Δ [whole-seed CI]", "Welch t-CI", "verdict",
           "seeds × episodes", "§"]
 FLOOR, CEILING = 0.10, 0.90          # the baseline's success below / above which a difference means less
 FLOOR_ANSWERS = "lifts the policy off the floor sooner"
-FLOOR_SHORT = "off the floor sooner?"        # what a floor row answers, in its cell
+FLOOR_SHORT = "off floor sooner?"        # what a floor row answers, in its cell
 
 
 def regime(rate: float) -> str:
@@ -123,7 +123,7 @@ def _smoothness_claim(c: dict, s: AnalysisSection) -> dict:
         return {"ours": "not run yet"}
     d = run_test(s.jerk[g], s.jerk[b])
     mg, mb = np.mean(s.jerk[g]), np.mean(s.jerk[b])
-    return {"ours": f"jerk {d.delta:+.3f} (ratio {mg / mb:.2f}; permutation p = {d.p:.2f})",
+    return {"ours": f"jerk {d.delta:+.3f} (× {mg / mb:.2f})",
             "verdict": smooth_verdict(d).strip("*"), "n": f"{len(s.jerk[g])} vs {len(s.jerk[b])} runs"}
 
 
@@ -153,11 +153,8 @@ def claims_table(claims: list[dict], sections: dict, titles: dict, page: Page, s
             ours = (_clustering_claim if c["measure"] == "clustering" else _smoothness_claim)(c, s)
         body.append(_row(c, ours, page, titles))
     out = [markdown(HEADER, body)]
-    notes = [f"* A floor row (baseline below {100 * FLOOR:.0f} %, above {100 * CEILING:.0f} %: ceiling) answers "
-             f"whether the method {FLOOR_ANSWERS} ({FLOOR_SHORT}); it "
-             "is not a replication of the paper's gain, which starts from a baseline in the band. A budget is "
-             "called late only where the baseline has stopped rising (and is off the floor); else it is named by "
-             "its step."]
+    notes = [f"* Floor: baseline < {100 * FLOOR:.0f} % (ceiling > {100 * CEILING:.0f} %); such a row asks whether the "
+             f"method {FLOOR_ANSWERS}, not the paper's gain from the band. `(late)`: the baseline stopped rising."]
     for (ev, trained), secs in subsets.items():
         notes.append(f"* {', '.join(page.ref(x, titles[x]) for x in dict.fromkeys(secs))}: the suite cell pools "
                      f"{len(ev)} of the {len(trained)} trained tasks ({', '.join(ev)})"

@@ -36,27 +36,19 @@ from uvt.report.results.times import hms, job_intervals, job_statuses, machine_t
 from uvt.report.runs import ReportError
 from uvt.report.stats import LEVEL, MIN_SEEDS, N_BOOT
 
-MARGIN_RULE = ("A plain not resolved also says what its interval still rules out at m = {m:g} points (the spec's "
-               "`margin`, the smallest difference that matters here): **no gain ≥ m** (the interval ends below +m), "
-               "**no loss ≥ m** (it starts above −m), or **within ±m** (both): an underpowered comparison and one "
-               "that excludes the paper's size of effect are different answers.")
+MARGIN_RULE = ("A plain not resolved says what its interval rules out at m = {m:g} points (the spec's `margin`): "
+               "**no gain ≥ m** (it ends below +m), **no loss ≥ m** (it starts above −m), or **within ±m**.")
 
-RULE = (f"A method is compared with its baseline cell by cell (task or suite, perturbation, budget), on the runs "
-        "of the section's declared design (`design:` in the spec: seeds, episodes per task, budgets, fixed before "
-        "the runs); a run beyond it, or added after a look, is shown apart as exploratory. A seed is one policy "
-        f"trained on every task, so it is the unit: each of {N_BOOT} bootstrap draws (seeded by the cell's name) "
-        "takes one set of seed indices for all the tasks of a side, then redraws each drawn seed's episodes "
-        "within every task; with so few seeds the percentile interval's spread is widened to the t quantile "
-        "(Welch's df) and by √(n / (n − 1)) a side (Hesterberg's expanded percentile interval). Beside it: "
-        f"Welch's t-interval over the seeds' suite means. **higher** / **lower**: the whole-seed {100 * LEVEL:.0f} "
-        f"% interval lies above / below 0, with at least {MIN_SEEDS} seeds a side; else **not resolved (n vs m "
-        "seeds)**, whatever the interval. Where both sides ran the same init states (LIBERO's fixed ones), the "
-        "comparison tables add the difference paired by (task, init state), init states as the units: it holds "
-        "no seed-to-seed variance and does not decide. Run-level measures (a policy's jerk) use an exact "
-        "permutation test over the runs (two-sided p < 0.05; 2 runs a side cannot go below p = 1/3). The "
-        "per-method intervals in the tables are Student-t over seeds (one seed: the Wilson interval of its "
-        "trials, †). Code: uvt/report/stats.py; the coverage of the interval is tested on simulated designs with "
-        "a shared seed effect (tests/report/test_stats.py).")
+RULE = ("Each comparison uses the runs of its section's declared design (`design:` in the spec, fixed before the "
+        "runs); runs beyond it are exploratory. A seed (one policy on every task) is the unit: each of "
+        f"{N_BOOT} bootstrap draws, seeded by the cell's name, takes one set of seed indices for all tasks of a "
+        "side, then redraws each drawn seed's episodes per task; the spread is widened to the t quantile (Welch's "
+        "df) and by √(n / (n − 1)) a side (Hesterberg's expanded percentile interval). Welch's t-interval over the "
+        f"seeds' suite means is shown beside it. **higher** / **lower**: the whole-seed {100 * LEVEL:.0f} % "
+        f"interval excludes 0 with at least {MIN_SEEDS} seeds a side; else **not resolved (n vs m seeds)**. The "
+        "paired difference by (task, init state) does not decide (no seed variance). Run-level measures (jerk): "
+        "an exact permutation test over runs. Per-method intervals: Student-t over seeds (†: one seed, Wilson). "
+        "Details and the coverage test: docs/report.md.")
 
 
 def _git_commit(root: Path) -> str | None:
@@ -80,20 +72,20 @@ def power_section(pw: dict, s: ReportSection, title: str, page: Page) -> list[st
     """Variance components measured on a section's runs, the design table they give, and (with
     ``baseline``) the table for a design at a baseline in that range."""
     if s.report is None or s.report.summary.empty:
-        return [f"Not computed: {page.link(title)} has no evaluation yet.", ""]
+        return [f"Not computed: {page.ref(pw['section'], title)} has no evaluation yet.", ""]
     task, pert = pw.get("task", SUITE_ROW), pw.get("perturbation", NO_PERTURBATION)
     comp = P.measure(s.report, pw.get("budget", "early"), pw.get("suite"), task, pert)
     cost, d, target = P.measure_cost(s.report), float(pw["difference"]), float(pw.get("power", 0.8))
     seeds, trials = pw.get("seeds", P.SEEDS), pw.get("trials_per_task", P.TRIALS)
     table = P.design(comp, d, seeds, trials, LEVEL, cost)
     sd = lambda v: f"{100 * v ** 0.5:.1f}"  # noqa: E731
-    out = [f"Measured on {page.link(title)} ({cell_name(pert, task, comp.step)}: {comp.conditions} methods, "
-           f"{comp.seeds} seeds, {comp.trials} trials per task and seed), each method's own mean removed: "
-           f"**σ_seed = {sd(comp.seed)} points** (the seeds' suite rates, less their episode noise: a seed is "
-           f"one policy on every task) and **σ_episode = {sd(comp.episode)} points** (one episode). Per cell: the "
-           f"expected half-width of the verdict's {100 * LEVEL:.0f} % interval (t quantile, df = 2 (k − 1)) and "
-           f"the power to call a true difference of {100 * d:.0f} points higher, k seeds a side (the model: "
-           "uvt/report/power.py):", "", _design_table(table)]
+    out = [f"Measured on {page.ref(pw['section'], title)} ({cell_name(pert, task, comp.step)}: "
+           f"{comp.conditions} methods, {comp.seeds} seeds, {comp.trials} trials per task), each method's mean "
+           f"removed: **σ_seed = {sd(comp.seed)} points** (of a seed's suite rate, less episode noise) and "
+           f"**σ_episode = {sd(comp.episode)} points**. Per design, k seeds a side: the expected half-width of the "
+           f"verdict's interval (t quantile) and the power to call a true difference of {100 * d:.0f} points higher ("
+           "uvt/report/power.py)" + (": the table for a baseline in the band follows." if pw.get("baseline") else ":"),
+           "", *([] if pw.get("baseline") else [_design_table(table)])]
     best = P.cheapest(table, target)
     k_now = round(comp.seeds / comp.conditions)
     now = table[(table["seeds"] == k_now) & (table["trials_per_task"] == comp.trials)]
@@ -112,9 +104,8 @@ def power_section(pw: dict, s: ReportSection, title: str, page: Page) -> list[st
         at = P.at_baseline(comp, rates, assumed)
         which = (f"σ_seed = {sd(at.seed)} points assumed (the spec's `seed_sd`)" if assumed is not None else
                  f"σ_seed = {sd(at.seed)} points as measured above")
-        out += [f"**The design for a baseline of {100 * min(rates):.0f}–{100 * max(rates):.0f} %**: one episode's "
-                f"variance at its worst there, p (1 − p) with p = {max(min(rates), min(0.5, max(rates))):.2f} "
-                f"(σ_episode = {sd(at.episode)} points), {which}; {len(comp.per_task)} tasks:", ""]
+        out += [f"**The design for a baseline of {100 * min(rates):.0f}–{100 * max(rates):.0f} %**: σ_episode = "
+                f"{sd(at.episode)} points (p (1 − p) at its worst there), {which}, {len(comp.per_task)} tasks:", ""]
         for diff in pw.get("differences", [d]):
             t = P.design(at, float(diff), seeds, trials, LEVEL)
             b2 = P.cheapest(t, target)
@@ -142,6 +133,7 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
     statuses = job_statuses(list(dict.fromkeys(d for ds in dirs.values() for d in ds)))
     others = job_intervals(statuses)           # any job of the page: which ran side by side
     built, titles = {}, {s["id"]: s["title"] for s in spec["sections"]}
+    page.ids = {t: i for i, t in titles.items()}
     for s in spec["sections"]:
         if s["kind"] == "report":
             built[s["id"]] = report_section(s, dirs[s["id"]], page, others, progress)
@@ -155,16 +147,16 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
     commit = _git_commit(root)
     head = [f"# {spec.get('title', 'Results')}", "",
             f"Generated by `python -m uvt.report.results` from [{spec_path.name}]({page.rel(spec_path)}) on {now}"
-            + (f" (code at commit `{commit}`)" if commit else "") + "; do not edit by hand: every number below is "
-            "read from the runs' files, except the paper's, which the spec quotes with their source. Page made on: "
-            + describe(machine_info()) + ".", "", *text(spec)]
+            + (f" (code at commit `{commit}`)" if commit else "") + "; do not edit: every number is read from the "
+            "runs' files but the paper's, which the spec quotes. Made on: " + describe(machine_info()) + ".", "",
+            *text(spec)]
     if spec.get("claims"):
-        head += ["## Claims", "", "One row per claim of the paper: the paper's number, ours (method − baseline in "
-                 f"points, the {100 * LEVEL:.0f} % whole-seed interval, both means; Welch's t-interval over the seeds' "
-                 "means beside it) on the runs of the section's declared design, the verdict by the rule in "
-                 "[Statistics](#statistics), the baseline's success and regime, the cell, seeds × episodes per seed "
-                 "of each side, and the section.", "",
-                 *claims_table(spec["claims"], built, titles, page, spec_path), *page.definitions()]
+        head += ["## Claims", "", "Per claim of the paper: its number; ours (method − baseline in points, the "
+                 f"{100 * LEVEL:.0f} % whole-seed interval, both means; Welch's t-interval beside it) on the runs "
+                 "of the section's declared design; the verdict ([Statistics](#statistics)); the baseline's success "
+                 "and regime; the cell; seeds × episodes per seed a side; the section (`libero_*`: LIBERO's scenes, "
+                 "the others robosuite tasks).", "",
+                 *claims_table(spec["claims"], built, titles, page, spec_path)]
     head += [machine_time_line(machine_time(others), untimed_done(statuses)), "", "## Statistics", "",
              RULE + ("" if page.margin is None else " " + MARGIN_RULE.format(m=100 * page.margin)), ""]
     if powers := power_entries(spec):
@@ -174,7 +166,8 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
         head += ["`uvt.report.power.design(uvt.report.power.measure([dirs]), difference=0.15)` sizes a sweep from "
                  "other runs.", ""]
     page.path.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(page.path, "\n".join(wrap_page("\n".join(head + body).split("\n"))).rstrip() + "\n")
+    lines = wrap_page("\n".join(head + body).split("\n")) + ["", *page.definitions()]   # the short links' targets
+    write_text_atomic(page.path, "\n".join(lines).rstrip() + "\n")
     return page.path
 
 

@@ -38,8 +38,20 @@ def anchor(title: str) -> str:
     return "".join(ch for ch in title.lower() if ch.isalnum() or ch in " -_").replace(" ", "-")
 
 
-def commands(cmds: Sequence[str] | None) -> list[str]:
-    return ["```bash", *cmds, "```", ""] if cmds else []
+SHORT_COMMANDS = 240       # characters of commands shown on the page; longer ones go to a file it links
+
+
+def commands(cmds: Sequence[str] | None, page: Page | None = None, sec_id: str | None = None) -> list[str]:
+    """The commands that make a section's runs: inline, or (long, with ``page``) in ``<id>/commands.sh``."""
+    if not cmds:
+        return []
+    if page is None or sum(map(len, cmds)) <= SHORT_COMMANDS:
+        return ["```bash", *cmds, "```", ""]
+    f = page.files / sec_id / "commands.sh"
+    f.parent.mkdir(parents=True, exist_ok=True)
+    f.write_text("#!/usr/bin/env bash\n# The commands that make this section's runs (docs/results.yaml).\n"
+                 + "\n".join(cmds) + "\n")
+    return [f"Made by the {len(cmds)} commands of [commands.sh]({page.rel(f)}) (e.g. `{cmds[0][:60]}…`).", ""]
 
 
 MARKDOWN_STARTS = ("- ", "+ ", "* ", "#", ">", "|", "=")
@@ -89,7 +101,8 @@ class Page:
     shown: list[tuple] = field(default_factory=list)     # (kind, suite, perturbation, row items, section title)
     margin: float | None = None                   # the spec's `margin`: what an unresolved interval rules out
     tasks_note: str = ""                          # the spec's `eval_tasks_note`: why a suite evaluates some tasks
-    refs: dict[str, str] = field(default_factory=dict)   # short link -> anchor, listed once under the claims
+    refs: dict[str, str] = field(default_factory=dict)   # short link -> anchor, listed once at the end
+    ids: dict[str, str] = field(default_factory=dict)    # section title -> id (the short links' names)
 
     def __post_init__(self):
         self.kept = self.kept or self.files
@@ -217,7 +230,7 @@ def render_report(s: ReportSection, page: Page) -> list[str]:
         cmds = sec.get("commands") or []
         return out + ["**Not run yet.** " + ("It is made by:" if cmds else ""), "", *commands(cmds)]
     rep, note = s.report, f"[^{sec['id']}]"
-    out += commands(sec.get("commands"))
+    out += commands(sec.get("commands"), page, sec["id"])
     if rep.summary.empty:
         return out + [f"**Not run yet:** {len(rep.runs)} job director{'y' if len(rep.runs) == 1 else 'ies'}, "
                       "none has evaluated a policy so far.", ""]
@@ -237,7 +250,8 @@ def render_report(s: ReportSection, page: Page) -> list[str]:
             out += [markdown(t.header, body, t.right)] if body else []
             if dropped:
                 where = dict.fromkeys(s for _r, s in dropped)
-                out += ["Not repeated here, as in " + ", ".join(page.link(w) for w in where) + ": the rows "
+                out += ["Not repeated here, as in " + ", ".join(page.ref(page.ids.get(w, w), w) for w in where)
+                        + ": the rows "
                         + ", ".join(f"`{r}`" for r, _s in dropped) + ".", ""]
     if invalid:
         out += [f"**Perturbed numbers not shown:** {invalid}", ""]
@@ -249,19 +263,17 @@ def render_report(s: ReportSection, page: Page) -> list[str]:
         comps = comps[comps["perturbation"] == NO_PERTURBATION]
     out += render_comparisons(comps, page.margin, page.rel(rep.out / "comparisons.csv"))
     if s.beyond:
-        out += ["Beyond the declared design (exploratory: in the claims' exploratory table, not in these "
-                "verdicts): " + ", ".join(s.beyond) + ".", ""]
-    if "outcomes" in rep.files and not sec.get("outcomes"):
+        out += ["Beyond the design (exploratory, not in these verdicts): " + ", ".join(s.beyond) + ".", ""]
+    if "outcomes" in rep.files and sec.get("outcomes") == "csv":
         out += [f"How the episodes end: [outcomes.csv]({page.rel(rep.files['outcomes'])}).", ""]
-    if sec.get("outcomes"):
+    if sec.get("outcomes") is True:
         for suite, (header, body, right) in rep.outcome_tables():
             out += [f"How the episodes end (`{suite}`, unperturbed, seeds pooled), % of each method's episodes:", "",
                     markdown(header, body, right)]
     n = len(rep.issues)
-    foot = (f"[^{sec['id']}]: Read {len(rep.runs)} run(s), {sum(r.state == 'done' for r in rep.runs)} finished; "
-            f"full report: [{page.rel(rep.files['report'])}]({page.rel(rep.files['report'])}) (tables as CSV next "
-            f"to it). {times_line(s.times)} Missing or unfinished: {n} entr{'y' if n == 1 else 'ies'}"
-            + (" (listed in the report's last section)." if n else "."))
+    foot = (f"[^{sec['id']}]: {len(rep.runs)} runs, {sum(r.state == 'done' for r in rep.runs)} finished "
+            f"([report]({page.rel(rep.files['report'])})). {times_line(s.times)} Missing or unfinished: {n}"
+            + (" (in the report)." if n else "."))
     return out + [foot, ""]
 
 
@@ -281,19 +293,25 @@ def render_comparisons(comps: pd.DataFrame | None, margin: float | None = None, 
     if comps.empty:
         return ["**Comparisons:** none yet (a method and its baseline must both have evaluated a cell).", ""]
     v = comps["verdict"]
-    out = [f"**Comparisons** on the design's runs, method − baseline ({len(comps)} cells: "
-           f"{(v == HIGHER).sum()} higher, {(v == LOWER).sum()} lower, {(~v.isin([HIGHER, LOWER])).sum()} not "
-           "resolved; the rule: [Statistics](#statistics)" + (f"; every cell: [comparisons.csv]({csv})" if csv else "")
-           + "), suite cells:", ""]
+    out = [f"**Comparisons** on the design's runs ({len(comps)} cells: {(v == HIGHER).sum()} higher, "
+           f"{(v == LOWER).sum()} lower, {(~v.isin([HIGHER, LOWER])).sum()} not resolved"
+           + (f"; all in [comparisons.csv]({csv})" if csv else "") + "), suite cells:", ""]
     suite = comps[comps["task"] == SUITE_ROW]
     header = ["method − baseline", "cell", "Δ", "whole-seed CI", "Welch t-CI", "paired by init state", "verdict"]
     out += [markdown(header,
-                     [[f"`{r.method}` − `{r.baseline}`", cell_name(r.perturbation, r.task, r.step), points(r.delta),
+                     [[short_pair(r.method, r.baseline), cell_name(r.perturbation, r.task, r.step), points(r.delta),
                        interval(r.low, r.high), interval(r.t_low, r.t_high), paired_text(r.paired),
                        f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER) else
                        ruled_out(r.verdict, r.low, r.high, margin)] for r in suite.itertuples()],
                      [False, False, True, False, False, False, False])]
     return out
+
+
+def short_pair(method: str, base: str) -> str:
+    """``method − baseline`` without the label parts they share (the head both use, ...)."""
+    m, b = method.split(" / "), base.split(" / ")
+    keep = [i for i in range(max(len(m), len(b))) if i >= min(len(m), len(b)) or m[i] != b[i]] or [0]
+    return " / ".join(m[i] for i in keep if i < len(m)) + " − " + " / ".join(b[i] for i in keep if i < len(b))
 
 
 def paired_text(p) -> str:
@@ -302,7 +320,7 @@ def paired_text(p) -> str:
 
 # -- run sections --------------------------------------------------------------------------------------
 def render_run(sec: dict, page: Page) -> list[str]:
-    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"))]
+    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"), page, sec["id"])]
     d = page.root / sec["dir"]
     mpath = d / "metrics.json"
     if not mpath.is_file():
@@ -319,7 +337,7 @@ def render_run(sec: dict, page: Page) -> list[str]:
                      [False, False, True])]
     tables = sorted((p for p in d.glob("results_*.md") if p.stem.split("_")[1].isdigit()),
                     key=lambda p: int(p.stem.split("_")[1]))
-    for t in tables:   # every evaluated budget: the run's learning curve
-        out += [f"Evaluation at {t.stem.split('_')[1]} steps, from [{t.name}]({page.rel(t)}):", "",
-                t.read_text().strip(), ""]
+    if tables:   # every evaluated budget: the run's learning curve (the README quotes it)
+        out += ["Its evaluations (per task): " + ", ".join(f"[{t.stem.split('_')[1]} steps]({page.rel(t)})"
+                                                          for t in tables) + ".", ""]
     return out

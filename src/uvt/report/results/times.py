@@ -99,21 +99,17 @@ def job_times(runs, others: Sequence[tuple[str, str, str, str]] = ()) -> dict:
 
 
 def times_line(t: dict) -> str:
-    restored = (f" {t['restored']} job(s) restored from an earlier generated report (run dirs lost, no wall time "
-                "or machine): not counted.") if t["restored"] else ""
+    restored = (f" {t['restored']} job(s) restored from an earlier generated report (no times): not counted."
+                if t["restored"] else "")
     if not t["jobs"]:
         return ("No timed job." if t["restored"] else "No job has finished yet.") + restored
     ended = f"{t['jobs'] - t['failed']} done" + (f", {t['failed']} failed or stopped" if t["failed"] else "")
-    line = f"Wall time: **{hms(t['seconds'])}** summed over the jobs that ended ({ended})"
-    if t["started"] and t["finished"]:
-        line += f" (first start {min(t['started'])}, last finish {max(t['finished'])})"
+    line = f"Wall time **{hms(t['seconds'])}** over the jobs that ended ({ended})"
     if t["partly_timed"]:
-        line += (f"; {t['partly_timed']} of them resumed a killed attempt whose time was not recorded "
-                 "(counted: the last attempt)")
+        line += f"; {t['partly_timed']} resumed a killed attempt whose time was not recorded (counted: the last one)"
     if t["side_by_side"]:
-        line += (f"; {t['side_by_side']} job(s) ran while another job ran on the same machine (the sum is more "
-                 "than the elapsed time)")
-    line += "." + (" Ran on: " + "; ".join(f"{k} — {v} job(s)" for k, v in t["machines"].items()) + "."
+        line += f", {t['side_by_side']} beside another job"
+    line += "." + (" On " + "; ".join(f"{k} — {v} job(s)" for k, v in t["machines"].items()) + "."
                    if t["machines"] else "")
     if t.get("resumed"):
         line += " Resumed from a checkpoint: " + "; ".join(
@@ -126,6 +122,5 @@ def machine_time_line(t: dict, restored: int) -> str:
     if not t["jobs"]:
         return "No timed job yet."
     return (f"Compute: the {t['jobs']} timed jobs on this page ran **{hms(t['machine'])}** of machine time (the "
-            f"union of their start-to-finish spans per host, over {t['hosts']} host name(s); jobs run side by side "
-            f"count once), {hms(t['summed'])} summed over the jobs."
-            + (f" {restored} finished job(s) are restored records without times: not counted." if restored else ""))
+            f"union of their spans per host, {t['hosts']} host(s)), {hms(t['summed'])} summed over the jobs."
+            + (f" {restored} restored record(s) without times not counted." if restored else ""))

@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# The commands that make this section's runs (docs/results.yaml).
+for s in 0 1; do python train.py +experiment=vla_adapter data=libero_spatial benchmark=libero run_name=libero_vla_adapter_s$s seed=$s policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1; done
+python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero run_name=libero_uvt_vla_adapter seed=0 policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
+python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero run_name=libero_uvt_vla_adapter_s1 seed=1 policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
+python train.py +experiment=two_head_vla_adapter data=libero_spatial benchmark=libero run_name=libero_two_head_univla_vla_adapter seed=0 policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
+python train.py +experiment=two_head_vla_adapter data=libero_spatial benchmark=libero run_name=libero_two_head_univla_vla_adapter_s1 seed=1 policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
+python train.py +experiment=uvt_vla_adapter data=libero_spatial benchmark=libero run_name=libero_uvt_vla_adapter_s2 seed=2 policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
+python train.py +experiment=two_head_vla_adapter data=libero_spatial benchmark=libero run_name=libero_two_head_univla_vla_adapter_s2 seed=2 policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
+python train.py +experiment=two_head_vla_adapter lam=villax_like data=libero_spatial benchmark=libero run_name=libero_two_head_villax_vla_adapter seed=0 policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
+python train.py +experiment=two_head_vla_adapter lam=villax_like data=libero_spatial benchmark=libero run_name=libero_two_head_villax_vla_adapter_s1 seed=1 policy.max_steps=4000 'eval.every_steps=[2000]' benchmark.early_steps=1000 num_threads=1 eval.workers=1
