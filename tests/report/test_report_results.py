@@ -136,6 +136,18 @@ def test_claims_table_names_the_paper_ours_the_regime_and_the_verdict(repo):
     assert "**Exploratory**" not in text                    # no design declared: nothing is beyond it
 
 
+def test_the_page_opens_with_a_forest_plot_of_the_claims(repo):
+    from uvt.report.results.claims import paper_delta
+
+    root, _, text = repo
+    claims = text.split("## Claims")[1]
+    assert claims.index("![claims](results/claims_forest.png)") < claims.index("| claim |")    # before the table
+    png = root / "docs" / "results" / "claims_forest.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    assert paper_delta("95.0 vs 78.8 (+16.2), Spatial, 10k (Tab. I, III)") == 16.2
+    assert paper_delta("54 vs 38 (+16) %, real Lift Pot") == 16.0 and paper_delta("no number (Sec. I)") is None
+
+
 def test_a_declared_design_keeps_the_runs_beyond_it_apart(repo):
     root, _, _ = repo
     spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())

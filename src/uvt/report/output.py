@@ -123,8 +123,9 @@ def report_markdown(rep: Report) -> str:
     if rep.files.get("plot") or rep.files.get("plot_perturbed"):
         out += ["## Success vs training step", ""]
         if "plot" in rep.files:
-            out += ["Suite success (unperturbed), one panel per target, mean over seeds with the 95 % CI band "
-                    "(hollow points: one seed, Wilson CI).", "", f"![success vs step]({rep.files['plot'].name})", ""]
+            out += ["Suite success (unperturbed), one panel per suite with every method on it, mean over seeds with "
+                    "the 95 % CI band (hollow points: one seed, Wilson CI).", "",
+                    f"![success vs step]({rep.files['plot'].name})", ""]
         if "plot_perturbed" in rep.files:
             out += ["All perturbations pooled:", "",
                     f"![success vs step, perturbed]({rep.files['plot_perturbed'].name})", ""]

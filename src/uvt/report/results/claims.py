@@ -10,6 +10,8 @@ there), and its cell: ``budget`` (early = the first evaluated step, late = the l
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
@@ -45,6 +47,12 @@ def trained_of_evaluated(rep) -> tuple[list[str], list[str]] | None:
         if ev and trained and set(ev) < set(trained):
             return list(ev), list(trained)
     return None
+
+
+def paper_delta(paper: str) -> float | None:
+    """The paper's difference where its quote gives one in brackets, e.g. "95.0 vs 78.8 (+16.2), ..."."""
+    m = re.search(r"\(([+-]\d+(?:\.\d+)?)\)", paper)
+    return float(m.group(1)) if m else None
 
 
 def show_filter(want: dict) -> str:
@@ -99,7 +107,8 @@ def _report_claim(c: dict, s: ReportSection, where: str, margin: float | None = 
             "regime": f"{100 * base:.1f} % {regime(base)}",
             "cell": f"{where_}{'' if cell[0] == NO_PERTURBATION else ', ' + cell[0]} @ {step}"
                     + (" (late)" if late else ""),
-            "n": f"{d.seeds[0]} × {ea} vs {d.seeds[1]} × {eb}", "floor": regime(base) == "floor", "tasks": sub}
+            "n": f"{d.seeds[0]} × {ea} vs {d.seeds[1]} × {eb}", "floor": regime(base) == "floor", "tasks": sub,
+            "diff": d, "regime_name": regime(base)}
 
 
 def _clustering_claim(c: dict, s: AnalysisSection) -> dict:
@@ -138,7 +147,7 @@ def _row(c: dict, ours: dict, page: Page, titles: dict, paper: bool = True) -> l
 def claims_table(claims: list[dict], sections: dict, titles: dict, page: Page, spec_path) -> list[str]:
     """The claims table (the design's runs), the notes its rows need, and the exploratory table (every run,
     where a section has runs beyond its declared design)."""
-    body, explore, subsets, beyond = [], [], {}, {}
+    body, explore, subsets, beyond, page.forest = [], [], {}, {}, []
     for i, c in enumerate(claims):
         where, s = f"{spec_path}: claims[{i}]", sections[c["section"]]
         if isinstance(s, ReportSection):
@@ -152,6 +161,9 @@ def claims_table(claims: list[dict], sections: dict, titles: dict, page: Page, s
         else:
             ours = (_clustering_claim if c["measure"] == "clustering" else _smoothness_claim)(c, s)
         body.append(_row(c, ours, page, titles))
+        if ours.get("diff") is not None:
+            page.forest.append((f"{c['claim']} [{c['section']}]", ours["diff"], ours["regime_name"],
+                                paper_delta(c["paper"])))
     out = [markdown(HEADER, body)]
     notes = [f"* Floor: baseline < {100 * FLOOR:.0f} % (ceiling > {100 * CEILING:.0f} %); such a row asks whether the "
              f"method {FLOOR_ANSWERS}, not the paper's gain from the band. `(late)`: the baseline stopped rising."]

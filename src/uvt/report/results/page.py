@@ -20,6 +20,7 @@ from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 from uvt.report.layout import markdown
 from uvt.report.results.analysis import analysis_section, render_analysis
 from uvt.report.results.claims import claims_table
+from uvt.report.results.forest import forest_plot
 from uvt.report.results.sections import (
     Page,
     ReportSection,
@@ -157,6 +158,9 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
                  "and regime; the cell; seeds × episodes per seed a side; the section (`libero_*`: LIBERO's scenes, "
                  "the others robosuite tasks).", "",
                  *claims_table(spec["claims"], built, titles, page, spec_path)]
+        png = forest_plot(page.files / "claims_forest.png", page.forest)
+        if png:       # the page opens with it: each claim's difference, its interval, the paper's, the regime
+            head[head.index("## Claims") + 2:head.index("## Claims") + 2] = [f"![claims]({page.rel(png)})", ""]
     head += [machine_time_line(machine_time(others), untimed_done(statuses)), "", "## Statistics", "",
              RULE + ("" if page.margin is None else " " + MARGIN_RULE.format(m=100 * page.margin)), ""]
     if powers := power_entries(spec):

@@ -103,6 +103,7 @@ class Page:
     tasks_note: str = ""                          # the spec's `eval_tasks_note`: why a suite evaluates some tasks
     refs: dict[str, str] = field(default_factory=dict)   # short link -> anchor, listed once at the end
     ids: dict[str, str] = field(default_factory=dict)    # section title -> id (the short links' names)
+    forest: list[tuple] = field(default_factory=list)     # the claims the forest plot draws
 
     def __post_init__(self):
         self.kept = self.kept or self.files
@@ -239,7 +240,7 @@ def render_report(s: ReportSection, page: Page) -> list[str]:
                 "perturbation": "Suite success by perturbation (`{suite}`)"}
     for kind in sec.get("tables") or ["III"]:
         if kind == "I":       # per task: too wide to read on the page, a CSV to open
-            out += [f"Per task and suite average, mean and 95 % CI over seeds{note}: "
+            out += [f"Per task and suite, mean and 95 % CI over seeds{note}: "
                     f"[table_I.csv]({page.rel(rep.files['table_I'])}).", ""]
             note = ""
             continue
