@@ -38,9 +38,18 @@ def _exclude_keys(mr) -> set[str]:
     return set(OmegaConf.to_container(keys)) if keys is not None else set()
 
 
+def _grid(overrides) -> list[tuple[str, ...]]:
+    """Every job of a basic grid sweep, as its override lines: the cartesian product of each override's
+    values (a sweep's, or the one value), in order, as Hydra's basic sweeper expands it (public Override API)."""
+    import itertools
+
+    choices = [[f"{o.get_key_element()}={v}" for v in o.sweep_string_iterator()] if o.is_sweep_override()
+               else [f"{o.get_key_element()}={o.get_value_element_as_str()}"] for o in overrides]
+    return list(itertools.product(*choices))
+
+
 def sweep_grid(root: Path) -> tuple[list[GridPoint], str | None]:
     """The grid points of ``<root>/multirun.yaml`` (sweeper params + command-line sweeps), or ([], why not)."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     try:
@@ -60,11 +69,11 @@ def sweep_grid(root: Path) -> tuple[list[GridPoint], str | None]:
     try:
         parser = OverridesParser.create()
         lines = [f"{k}={v}" for k, v in params.items()] + task
-        batches = BasicSweeper.split_arguments(parser.parse_overrides(lines), None)
+        jobs = _grid(parser.parse_overrides(lines))
     except Exception as e:
         return [], f"has a sweep that cannot be expanded here ({type(e).__name__}: {e})"
     points = []
-    for job in (j for batch in batches for j in batch):
+    for job in jobs:
         parsed = parser.parse_overrides(list(job))
         kept = sorted(o.input_line for o in parsed if o.key_or_group not in exclude)
         points.append(GridPoint(_identity(parsed, exclude), item_sep.join(kept).replace("=", kv_sep)))
