@@ -102,7 +102,7 @@ def test_page_layout_and_run_section(repo):
     run = md_rows(text.split("## Default run")[1].split("## Ablation")[0])
     assert ["demos", "computed", "12"] in run and ["policy", "cache hit", "3"] in run
     assert ["**sum**", "", "**15**"] in run
-    assert "| Lift | 55.0 % |" in text and "[results_8.md](results/default_run/results_8.md)" in text
+    assert "[8 steps](results/default_run/results_8.md)" in text       # the evaluation tables, linked
     top = text.split("## Default run")[0]
     assert re.search(r"Compute: the \d+ timed jobs on this page ran \*\*[^*]+\*\* of machine time", top)
 
@@ -111,48 +111,93 @@ def _suite(target, step):
     return [_score(COUNTS[(target, s, step)]) for s in (0, 1)]
 
 
-def test_claims_table_names_the_paper_ours_and_the_verdict(repo):
+def test_claims_table_names_the_paper_ours_the_regime_and_the_verdict(repo):
     _, _, text = repo
     rows = md_rows(text.split("## Claims")[1].split("## Statistics")[0])
-    assert rows[0] == ["claim", "paper", "ours: Δ [95 % CI]", "verdict", "seeds × episodes", "section"]
-    early, lift, cluster = rows[1:]
+    assert rows[0] == ["claim", "paper", "ours: Δ [whole-seed CI]", "Welch t-CI", "verdict", "baseline: regime",
+                       "cell", "seeds × episodes", "§"]
+    early, lift, cluster = rows[1:4]
     diff = 100 * (sum(_suite("uvt", 4)) - sum(_suite("action", 4))) / 2
     assert early[:2] == ["UVT beats action early", "95.0 vs 78.8 (Table I)"]
-    assert early[2].startswith(f"{diff:+.1f} [") and "suite @ 4" in early[2]
-    assert early[3].strip("*") in ("higher", "lower", "not resolved") and early[4] == "2 × 20 vs 2 × 20"
-    assert early[5] == "[Ablation](#ablation)"
+    assert early[2].startswith(f"{diff:+.1f} [") and early[3].startswith("[")
+    # two seeds a side never decide, whatever the interval
+    assert early[4] == "not resolved (2 vs 2 seeds)" and early[7] == "2 × 20 vs 2 × 20"
+    base = 100 * sum(_suite("action", 4)) / 2
+    assert early[5] == f"{base:.1f} % band" and early[6] == "suite @ 4" and early[8] == "[abl]"
     lift_diff = 100 * (sum(COUNTS[("uvt", s, 8)]["Lift"][1] + 0.5 * COUNTS[("uvt", s, 8)]["Lift"][2] for s in (0, 1))
                        - sum(COUNTS[("action", s, 8)]["Lift"][1] + 0.5 * COUNTS[("action", s, 8)]["Lift"][2]
                              for s in (0, 1))) / 20
-    assert lift[2].startswith(f"{lift_diff:+.1f} [") and "Lift @ 8" in lift[2] and lift[4] == "2 × 10 vs 2 × 10"
+    # the action baseline still rises from step 4 to 8 on Lift: the last budget is named by its step, not "late"
+    assert lift[2].startswith(f"{lift_diff:+.1f} [") and lift[6] == "Lift @ 8" and lift[7] == "2 × 10 vs 2 × 10"
     # one MVAE: its seed-to-seed spread is unknown, whatever the numbers
-    assert cluster[2].startswith("silhouette +0.300 (0.400 vs 0.100); k-NN accuracy -0.050 (0.900 vs 0.950)")
-    assert cluster[3] == "not resolved (1 MVAE)" and cluster[4] == "1 MVAE × 40 points"
+    assert cluster[2] == "silhouette +0.300; k-NN acc. -0.050"
+    assert cluster[4] == "not resolved (1 MVAE)" and cluster[7] == "1 MVAE × 40 points"
+    assert "[abl]: #ablation" in text                       # the short links' targets, once
+    assert "**Exploratory**" not in text                    # no design declared: nothing is beyond it
 
 
-def test_a_margin_qualifies_every_plain_not_resolved(repo):
-    root, _, plain = repo
+def test_the_page_opens_with_a_forest_plot_of_the_claims(repo):
+    from uvt.report.results.claims import paper_delta
+
+    root, _, text = repo
+    claims = text.split("## Claims")[1]
+    assert claims.index("![claims](results/claims_forest.png)") < claims.index("| claim |")    # before the table
+    png = root / "docs" / "results" / "claims_forest.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    assert paper_delta("95.0 vs 78.8 (+16.2), Spatial, 10k (Tab. I, III)") == 16.2
+    assert paper_delta("54 vs 38 (+16) %, real Lift Pot") == 16.0 and paper_delta("no number (Sec. I)") is None
+
+
+def test_a_declared_design_keeps_the_runs_beyond_it_apart(repo):
+    root, _, _ = repo
+    spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())
+    spec["sections"][1]["design"] = {"seeds": [0], "episodes_per_task": 10, "budgets": [4, 8]}
+    (root / "docs" / "design.yaml").write_text(yaml.safe_dump(spec))
+    text = build_results("docs/design.yaml", out=root / "design.md", root=root).read_text()
+    claims = text.split("## Claims")[1].split("## Statistics")[0]
+    main, explore = claims.split("**Exploratory**")
+    explore = "\n".join(ln if ln.startswith("|") else " ".join(ln.split()) for ln in explore.split("\n\n"))
+    early = md_rows(main)[1]
+    one = [_score(COUNTS[(t, 0, 4)]) for t in ("uvt", "action")]
+    assert early[2].startswith(f"{100 * (one[0] - one[1]):+.1f} (") and early[3] == "—"    # one seed: no interval
+    assert early[4] == "not resolved (1 vs 1 seeds)" and early[7] == "1 × 20 vs 1 × 20"
+    assert "`action / flow_matching` seed 1" in explore and "`uvt+univla_like / flow_matching` seed 1" in explore
+    assert md_rows(explore)[1][3] == "not resolved (2 vs 2 seeds)"     # every run: the page's usual numbers
+    spec["sections"][1]["design"] = {"seeds": "0, 1"}
+    (root / "docs" / "design.yaml").write_text(yaml.safe_dump(spec))
+    with pytest.raises(ReportError, match=r"sections\[1\] \(abl\): 'design' must be a mapping with 'seeds'"):
+        build_results("docs/design.yaml", out=root / "design.md", root=root)
+
+
+def test_a_margin_qualifies_every_plain_not_resolved(repo, monkeypatch):
+    import uvt.report.stats
+
+    monkeypatch.setattr(uvt.report.stats, "MIN_SEEDS", 2)    # the fixture has two seeds a side
+    root, _, _ = repo
+    plain = build_results("docs/results.yaml", out=root / "plain.md", root=root).read_text()
     spec = yaml.safe_load((root / "docs" / "results.yaml").read_text())
     spec["margin"] = 0.99          # wider than any interval of these fake runs can be
     (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
     text = build_results("docs/margin.yaml", out=root / "margin.md", root=root).read_text()
 
     def verdicts(t):
-        claims = [r[3] for r in md_rows(t.split("## Claims")[1].split("## Statistics")[0])[1:]]
+        claims = [r[4] for r in md_rows(t.split("## Claims")[1].split("## Statistics")[0])[1:]]
         cells = [r[-1] for r in md_rows(t.split("## Ablation")[1].split("## Later sweep")[0]) if "Δ" not in r[4]
                  and r[0].startswith("suite @")]
         return claims + cells
 
     before, after = verdicts(plain), verdicts(text)
     assert len(before) == len(after) and "not resolved" in before
-    for b, a in zip(before, after):
-        assert a == ("not resolved; within ±99" if b == "not resolved" else b)
+    for b, a in zip(before, after):       # each plain one says what it rules out, where it rules out anything
+        assert a == b or (b == "not resolved" and a in [f"not resolved; {w}" for w in ("within ±99", "no gain ≥ 99",
+                                                                                          "no loss ≥ 99")])
+    assert any(a != b for b, a in zip(before, after))
     assert "m = 99 points" in text.split("## Statistics")[1] and "m = " not in plain
     spec["margin"] = 0.30          # a power entry without its own difference sizes for the margin
     del spec["power"]["difference"]
     (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
     text = build_results("docs/margin.yaml", out=root / "margin.md", root=root).read_text()
-    assert "difference d of 30 points higher" in text
+    assert "true difference of 30 points higher" in " ".join(text.split())
     spec["margin"] = 15
     (root / "docs" / "margin.yaml").write_text(yaml.safe_dump(spec))
     with pytest.raises(ReportError, match="'margin' must be a success-rate difference in \\(0, 1\\)"):
@@ -164,15 +209,17 @@ def test_power_section_is_computed_from_the_runs(repo):
     from uvt.report.power import design, measure
 
     root, _, text = repo
-    st = text.split("### How many seeds and episodes")[1].split("## Default run")[0]
+    st = " ".join(text.split("### How many seeds and episodes")[1].split("## Default run")[0].split(" "))
+    flat = " ".join(st.split())
     comp = measure(collect([root / "outputs" / "sweeps" / "abl"]), "early")
-    assert f"σ²_seed = {comp.seed:.4f}" in st and f"σ²_episode = {comp.episode:.4f}" in st
+    sd = lambda v: f"{100 * v ** 0.5:.1f}"  # noqa: E731
+    assert f"σ_seed = {sd(comp.seed)} points" in flat and f"σ_episode = {sd(comp.episode)} points" in flat
     table = design(comp, 0.15, [2, 3, 40], [10, 100])
     rows = {r[0]: r[1:] for r in md_rows(st) if r[0].isdigit()}
     assert sorted(rows, key=int) == ["2", "3", "40"]
     r = table[(table.seeds == 40) & (table.trials_per_task == 100)].iloc[0]
     assert rows["40"][1] == f"±{100 * r.half_width:.1f}, {100 * r.power:.0f} %"
-    assert "Measured design (2 seeds × 10 trials per task)" in st and "Cheapest design reaching 80 % power" in st
+    assert "Measured design (2 seeds × 10 trials per task)" in flat and "Cheapest design reaching 80 % power" in flat
 
 
 def test_power_may_be_a_list_one_calculation_per_entry(repo):
@@ -183,11 +230,11 @@ def test_power_may_be_a_list_one_calculation_per_entry(repo):
                      {"section": "later", "difference": 0.15}]
     (root / "docs" / "two_powers.yaml").write_text(yaml.safe_dump(spec))
     text = build_results("docs/two_powers.yaml", out=root / "two_powers.md", root=root).read_text()
-    st = text.split("## Statistics")[1].split("## Default run")[0]
+    st = " ".join(text.split("## Statistics")[1].split("## Default run")[0].split())
     assert st.count("### How many seeds and episodes") == 1
-    assert st.count("Measured on [Ablation]") == 2
-    assert "difference d of 15 points higher" in st and "difference d of 30 points higher" in st
-    assert "Not computed: [Later sweep](#later-sweep) has no evaluation yet." in st
+    assert st.count("Measured on [abl]") == 2
+    assert "true difference of 15 points higher" in st and "true difference of 30 points higher" in st
+    assert "Not computed: [later] has no evaluation yet." in st and "[later]: #later-sweep" in text
 
 
 def test_report_section_tables_times_and_verdicts(repo):
@@ -197,19 +244,24 @@ def test_report_section_tables_times_and_verdicts(repo):
     assert (root / "docs" / "results" / "abl" / "report.md").is_file()
     assert "(results/abl/success_vs_step.png)" in sec
     # provenance is the section's footnote; wall time: the jobs' total_seconds (both attempts)
-    note = next(line for line in sec.splitlines() if line.startswith("[^abl]: "))
-    assert "**13 min 22 s** summed over the jobs that ended (4 done)" in note      # 2 x (200 + 201) s
+    note = " ".join(sec.split("[^abl]: ")[1].split())         # wrapped at 120 characters: joined again
+    assert "**13 min 22 s** over the jobs that ended (4 done)" in note      # 2 x (200 + 201) s
     assert "2 cores of Test CPU, no GPU (host box) — 4 job(s)" in note
-    assert "ran while another job ran" not in sec           # the fixture's jobs ran one after the other
+    assert "beside another job" not in sec           # the fixture's jobs ran one after the other
     # the suite cell of uvt at step 8 is the mean over seeds of the scores the counts give
     uvt8, act8 = _suite("uvt", 8), _suite("action", 8)
     assert f"{100 * sum(uvt8) / 2:.1f} [" in sec
     comps = md_rows(sec.split("**Comparisons**")[1])
-    assert comps[0][:5] == ["cell", "method", "baseline", "seeds × episodes", "Δ (points)"]
-    row = next(r for r in comps if r[0] == "suite @ 8")
-    assert row[1:3] == [f"{100 * sum(uvt8) / 2:.1f}", f"{100 * sum(act8) / 2:.1f}"]
-    assert row[4] == f"{100 * (sum(uvt8) - sum(act8)) / 2:+.1f}"
-    assert len([r for r in comps if r[0].startswith("suite @")]) == 2    # tasks: ["(suite)"] only
+    assert comps[0] == ["method − baseline", "cell", "Δ", "whole-seed CI", "Welch t-CI", "paired by init state",
+                        "verdict"]
+    row = next(r for r in comps if r[1] == "suite @ 8")
+    assert row[0] == "uvt+univla_like − action"          # the head both use is left out
+    assert row[2] == f"{100 * (sum(uvt8) - sum(act8)) / 2:+.1f}" and row[6] == "not resolved (2 vs 2 seeds)"
+    # both sides ran the same 2 tasks x 10 init states: the paired difference has the same mean, 20 units
+    assert float(row[5].split()[0]) == pytest.approx(float(row[2]), abs=0.11) and row[5].endswith("(20)")
+    assert len([r for r in comps if r[1].startswith("suite @")]) == 2    # tasks: ["(suite)"] only
+    csv = (root / "docs" / "results" / "abl" / "comparisons.csv").read_text().splitlines()
+    assert csv[0].startswith("method,baseline,perturbation,suite,task,step,mean,base_mean") and len(csv) == 3
 
 
 def test_jobs_run_side_by_side_are_named(tmp_path):
@@ -234,7 +286,7 @@ def test_jobs_run_side_by_side_are_named(tmp_path):
     assert t["side_by_side"] == 1 and t["jobs"] == 3
     assert t["machines"] == {"2 cores of Test CPU (torch on 1 thread), no GPU (host box)": 1,
                              "2 cores of Test CPU, no GPU (host box)": 1, "2 cores of Test CPU, no GPU (host other)": 1}
-    assert "1 job(s) ran while another job ran on the same machine" in times_line(t)
+    assert "(3 done), 1 beside another job" in times_line(t)
     # machine time: a and b overlap (00:00-01:30 on box), c follows (to 02:00), d runs on another host
     spent = machine_time(others + others[:1])            # a job listed twice (two sections) counts once
     assert spent == {"jobs": 4, "hosts": 2, "summed": (60 + 60 + 30 + 10) * 60.0, "machine": (120 + 10) * 60.0}
@@ -247,6 +299,19 @@ def test_jobs_run_side_by_side_are_named(tmp_path):
     assert job_times([a, b])["side_by_side"] == 0   # nothing to compare against
 
 
+def test_resumed_jobs_are_named_in_the_provenance(tmp_path):
+    # the exact-resume work's status.json field (no kept record has it yet): a list of the resumes
+    st = {"state": "done", "seconds": 60.0, "resumes": [{"stage": "policy", "from_step": 2000},
+                                                        {"stage": "lam", "from_step": 300}]}
+    resumed = SimpleNamespace(path=tmp_path / "job_a", status=st, restored=False, metrics={})
+    plain = SimpleNamespace(path=tmp_path / "job_b", status={"state": "done", "seconds": 5.0, "resumes": []},
+                            restored=False, metrics={})
+    t = job_times([resumed, plain])
+    assert t["resumed"] == [("job_a", [("policy", 2000), ("lam", 300)])]
+    assert "Resumed from a checkpoint: job_a (policy from step 2000, lam from step 300)." in times_line(t)
+    assert "Resumed" not in times_line(job_times([plain]))
+
+
 def test_unrun_sweep_and_analysis(repo):
     root, _, text = repo
     later = text.split("## Later sweep")[1].split("## Analysis")[0]
@@ -254,9 +319,10 @@ def test_unrun_sweep_and_analysis(repo):
     an = text.split("## Analysis")[1]
     assert ["one", "task", "u_t", "32", "0.400", "0.900", "0.500", "40"] in md_rows(an)
     assert "the two measures disagree" in an                 # u wins the silhouette, a the k-NN accuracy
-    smooth = md_rows(an.split("Smoothness of the actions")[1])
-    assert smooth[0][-2:] == ["jerk ÷ demos", "high-band ÷ demos"]
-    assert ["one", "policy (uvt target)", "5", "50", "1.000", "0.100", "0.25×", "0.50×"] in smooth
+    assert "[smoothness.csv](results/analysis/smoothness.csv)" in an
+    smooth = (root / "docs" / "results" / "analysis" / "smoothness.csv").read_text().splitlines()
+    assert smooth[0].endswith("jerk ÷ demos,high-band ÷ demos")
+    assert "one,policy (uvt target),5,50,1.000,0.100,0.25×,0.50×" in smooth
     assert (root / "docs" / "results" / "analysis" / "one" / "tsne.json").is_file()    # kept next to the page
     assert "Not run yet: `tsne` of two (`python -m uvt.analysis.tsne run_dir=outputs/two`)" in an
 
@@ -363,16 +429,30 @@ def test_the_repositorys_spec_is_valid():
                 assert any(d.endswith(f"sweeps/{name}") for d in sec["dirs"]), (sec["id"], name)
 
 
-def test_smoothness_groups_compare_seed_means(tmp_path):
+def test_smoothness_groups_are_compared_by_an_exact_permutation_test_over_runs(tmp_path):
     from uvt.report.stats import student_t_interval
 
     page = Page(tmp_path / "results.md", tmp_path, tmp_path / "results")
     spec = {"title": "An", "smoothness_compare": {"baseline": "action", "against": ["uvt", "two_head"]}}
     rows = lambda jerk: md_rows("\n".join(render_analysis(AnalysisSection(spec, jerk=jerk), page)))  # noqa: E731
-    got = {r[0]: r for r in rows({"action": [2.0, 2.2, 1.8], "uvt": [1.0, 1.1, 0.9]})}
-    m, lo, hi = student_t_interval([1.0, 1.1, 0.9])
-    assert got["uvt"][2] == f"{m:.3f} [{lo:.3f}, {hi:.3f}] (3 runs)" and got["uvt"][4] == "0.50"
-    assert got["uvt"][7:] == ["1.00", "**smoother**"]     # every uvt run below every action run
+    got = {r[0]: r for r in rows({"action": [2.0, 2.2, 1.8, 2.1, 1.9], "uvt": [1.0, 1.1, 0.9, 1.05, 0.95]})}
+    m, lo, hi = student_t_interval([1.0, 1.1, 0.9, 1.05, 0.95])
+    assert got["uvt"][2] == f"{m:.3f} [{lo:.3f}, {hi:.3f}] (5 runs)" and got["uvt"][4] == "0.50"
+    assert got["uvt"][6:] == ["0.01", "**smoother**"]     # every uvt run below every action run: p = 2 / 252
     assert got["two_head"][2] == "no run yet"
-    assert rows({"action": [2.0, 1.0, 3.0], "uvt": [1.5, 2.5, 2.0]})[1][8] == "not resolved"
-    assert rows({"action": [2.0], "uvt": [1.0, 1.2]})[1][8] == "not resolved (1 seed)"
+    three = rows({"action": [2.0, 2.2, 1.8], "uvt": [1.0, 1.1, 0.9]})[1][7]
+    assert three == "not resolved (3 vs 3 runs, p ≥ 0.10)"      # 20 splits cannot reach p < 0.05
+    assert rows({"action": [2.0, 2.2], "uvt": [1.0, 1.2]})[1][7] == "not resolved (2 vs 2 runs, p ≥ 0.33)"
+
+
+def test_out_elsewhere_renders_every_section(repo, tmp_path):
+    import shutil
+
+    root, _, text = repo
+    copy = tmp_path / "repo"
+    shutil.copytree(root, copy)
+    shutil.rmtree(copy / "outputs" / "one")          # the analysis outputs are gone: only the kept files remain
+    page = build_results("docs/results.yaml", out=tmp_path / "elsewhere" / "page.md", root=copy).read_text()
+    an = page.split("## Analysis")[1]
+    assert ["one", "task", "u_t", "32", "0.400", "0.900", "0.500", "40"] in md_rows(an)
+    assert "`tsne` of one" not in an and (tmp_path / "elsewhere" / "results" / "analysis" / "one").is_dir()

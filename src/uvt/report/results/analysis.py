@@ -9,9 +9,11 @@ import math
 import shutil
 from dataclasses import dataclass, field
 
+import pandas as pd
+
 from uvt.report.layout import markdown
 from uvt.report.results.sections import Page, commands, text
-from uvt.report.stats import HIGHER, LOWER, Difference, seed_difference, student_t_interval
+from uvt.report.stats import HIGHER, LOWER, RunTest, run_test, student_t_interval
 
 SPACES = {"u": "u_t", "a": "a_t"}
 MEASURES = ("silhouette", "knn_accuracy")
@@ -27,11 +29,11 @@ class AnalysisSection:
     figures: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
 
-    def groups(self) -> list[tuple[str, str, Difference | None]]:
-        """(group, baseline group, jerk difference group - baseline; None when a side has no run)."""
+    def groups(self) -> list[tuple[str, str, RunTest | None]]:
+        """(group, baseline group, the jerk of group vs baseline over runs; None when a side has no run)."""
         spec = self.spec.get("smoothness_compare") or {}
         base = spec.get("baseline")
-        return [(g, base, seed_difference(self.jerk[g], self.jerk[base], f"jerk|{g}|{base}")
+        return [(g, base, run_test(self.jerk[g], self.jerk[base])
                  if g in self.jerk and base in self.jerk else None) for g in spec.get("against", [])]
 
     def clustering(self) -> list[tuple[str, str, dict, dict]]:
@@ -48,7 +50,9 @@ def analysis_section(sec: dict, page: Page) -> AnalysisSection:
     s = AnalysisSection(sec)
     for entry in sec["runs"]:
         name, src = entry["name"], page.root / entry["dir"]
-        dst = page.files / sec["id"] / name
+        dst, canon = page.files / sec["id"] / name, page.kept / sec["id"] / name
+        if canon != dst and canon.is_dir():     # --out elsewhere: start from the files kept beside the page
+            shutil.copytree(canon, dst, dirs_exist_ok=True)
         for what in entry.get("do", ["tsne", "smoothness"]):
             if what == "lam":
                 _lam_metrics(s, name, src, dst, entry["dir"])
@@ -88,9 +92,11 @@ def _lam_metrics(s: AnalysisSection, name: str, src, dst, where: str) -> None:
         s.missing.append(f"the LAM metrics of {name} (a run of the lam stage: `{where}/metrics.json`)")
 
 
-LAM_COLUMNS = [("codebook usage", "codebook_usage"), ("perplexity", "perplexity"),
-               ("probe R²", "probe_r2"), ("probe R², shuffled codes", "probe_r2_shuffled"), ("NMI", "nmi"),
-               ("NMI, shuffled codes", "nmi_shuffled"), ("recon gap vs shuffled codes", "recon_gap")]
+SMOOTH_COLUMNS = ["run", "series", "trajectories", "steps", "jerk", "high-band", "jerk ÷ demos",
+                  "high-band ÷ demos"]
+LAM_COLUMNS = [("usage", "codebook_usage"), ("perplexity", "perplexity"), ("probe R²", "probe_r2"),
+               ("R², shuffled", "probe_r2_shuffled"), ("NMI", "nmi"), ("NMI, shuffled", "nmi_shuffled"),
+               ("recon gap", "recon_gap")]
 
 
 def fmt(x) -> str:
@@ -116,13 +122,13 @@ def jerk_cell(vals: list[float]) -> str:
     return f"{m:.3f} [{lo:.3f}, {hi:.3f}] ({len(vals)} runs)"
 
 
-def smooth_verdict(d: Difference) -> str:
+def smooth_verdict(d: RunTest) -> str:
     return {LOWER: "**smoother**", HIGHER: "**rougher**"}.get(d.verdict, d.verdict)
 
 
 def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
     sec = s.spec
-    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"))]
+    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"), page, sec.get("id", "analysis"))]
     if s.tsne:
         rows = [[name, lab, SPACES[k], str(dict(s.tsne)[name]["spaces"][k].get("dim", "?")), fmt(m.get("silhouette")),
                  fmt(m.get("knn_accuracy")), fmt(m.get("knn_chance")), str(m.get("n", "?"))]
@@ -151,29 +157,30 @@ def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
         rows += [[", ".join(names) if len(names) < len(s.smoothness) else f"all {len(names)} runs", *row,
                   "1.00×", "1.00×"]
                  for row, names in demos.items()]
-        out += ["Smoothness of the actions the policy executes open-loop on held-out demos, and of the demos "
-                "themselves (lower = smoother; ÷ demos: relative to the demonstrations'):", "",
-                markdown(["run", "series", "trajectories", "steps", "norm. mean sq. jerk", "high-band energy",
-                          "jerk ÷ demos", "high-band ÷ demos"], rows, [False, False] + [True] * 6)]
+        f = page.files / sec.get("id", "analysis") / "smoothness.csv"   # per run; the page compares groups
+        f.parent.mkdir(parents=True, exist_ok=True)
+        pd.DataFrame(rows, columns=SMOOTH_COLUMNS).to_csv(f, index=False, lineterminator="\r\n")
+        out += [f"Smoothness of the actions each policy executes open-loop on held-out demos, and of the demos "
+                f"themselves (normalised mean squared jerk, high-band energy; lower = smoother), per run: "
+                f"[smoothness.csv]({page.rel(f)}).", ""]
     if s.lam:
-        out += ["The LAMs' codes (uvt.lam.metrics on held-out demos; docs/lam.md): how much action they carry "
-                "(ridge probe to the action chunk, NMI with action clusters, both against shuffled codes) and "
-                "how much better they predict the next frame than a shuffled code (recon gap: PSNR dB for a LAM "
-                "that decodes pixels, feature MSE for one that decodes features):", "",
+        out += ["The LAMs' codes (uvt.lam.metrics on held-out demos; docs/lam.md): codebook usage, the action they "
+                "carry (ridge probe R², NMI with action clusters, each against shuffled codes) and the next-frame "
+                "gain over a shuffled code (recon gap: PSNR dB, or feature MSE for a LAM that decodes features):",
+                "",
                 markdown(["run", *(c for c, _k in LAM_COLUMNS)],
                          [[name, *(fmt(m.get(k)) for _c, k in LAM_COLUMNS)] for name, m in s.lam],
                          [False] + [True] * len(LAM_COLUMNS))]
     groups = s.groups() if s.jerk else []
     if groups:
-        out += ["The policy's normalised jerk by group, mean [95 % t-CI] over runs; the difference's interval "
-                "from a bootstrap over runs (one value per run, no episode level):", "",
-                markdown(["group", "baseline", "jerk", "baseline jerk", "ratio", "Δ jerk", "95 % CI of Δ",
-                          "P(smoother)", "verdict"],
+        out += ["The policy's normalised jerk by group, mean [95 % t-CI] over runs; the verdict from an exact "
+                "permutation test over runs (one value per run: every split of the runs into the two groups):", "",
+                markdown(["group", "baseline", "jerk", "baseline jerk", "ratio", "Δ jerk", "p (two-sided)",
+                          "verdict"],
                          [[g, b, jerk_cell(s.jerk[g]) if g in s.jerk else "no run yet",
                            jerk_cell(s.jerk[b]) if b in s.jerk else "no run yet",
                            *([f"{sum(s.jerk[g]) / len(s.jerk[g]) / (sum(s.jerk[b]) / len(s.jerk[b])):.2f}",
-                              f"{d.delta:+.3f}", f"[{d.low:+.3f}, {d.high:+.3f}]",
-                              f"{1 - d.p_improve:.2f}", smooth_verdict(d)] if d else ["—"] * 5)]
-                          for g, b, d in groups], [False, False, True, True, True, True, False, True, False])]
+                              f"{d.delta:+.3f}", f"{d.p:.2f}", smooth_verdict(d)] if d else ["—"] * 4)]
+                          for g, b, d in groups], [False, False, True, True, True, True, True, False])]
     out += [*s.figures, ""] if s.figures else []
     return out + (["Not run yet: " + "; ".join(s.missing) + ".", ""] if s.missing else [])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +22,7 @@ from uvt.report.records import keep
 from uvt.report.results.times import job_times, times_line
 from uvt.report.runs import ReportError
 from uvt.report.stats import HIGHER, LOWER, ruled_out
+from uvt.report.table import summarize
 
 
 def points(x: float) -> str:
@@ -28,7 +30,7 @@ def points(x: float) -> str:
 
 
 def interval(lo: float, hi: float) -> str:
-    return f"[{points(lo)}, {points(hi)}]"
+    return "—" if lo != lo or hi != hi else f"[{points(lo)}, {points(hi)}]"      # nan: no interval
 
 
 def anchor(title: str) -> str:
@@ -36,13 +38,56 @@ def anchor(title: str) -> str:
     return "".join(ch for ch in title.lower() if ch.isalnum() or ch in " -_").replace(" ", "-")
 
 
-def commands(cmds: Sequence[str] | None) -> list[str]:
-    return ["```bash", *cmds, "```", ""] if cmds else []
+SHORT_COMMANDS = 240       # characters of commands shown on the page; longer ones go to a file it links
+
+
+def commands(cmds: Sequence[str] | None, page: Page | None = None, sec_id: str | None = None) -> list[str]:
+    """The commands that make a section's runs: inline, or (long, with ``page``) in ``<id>/commands.sh``."""
+    if not cmds:
+        return []
+    if page is None or sum(map(len, cmds)) <= SHORT_COMMANDS:
+        return ["```bash", *cmds, "```", ""]
+    f = page.files / sec_id / "commands.sh"
+    f.parent.mkdir(parents=True, exist_ok=True)
+    f.write_text("#!/usr/bin/env bash\n# The commands that make this section's runs (docs/results.yaml).\n"
+                 + "\n".join(cmds) + "\n")
+    return [f"Made by the {len(cmds)} commands of [commands.sh]({page.rel(f)}) (e.g. `{cmds[0][:60]}…`).", ""]
+
+
+MARKDOWN_STARTS = ("- ", "+ ", "* ", "#", ">", "|", "=")
+
+
+def wrap(paragraph: str, width: int = 116, indent: str = "") -> list[str]:
+    """A paragraph as lines of at most ``width`` characters (the page reads raw); a line that Markdown
+    would take for a list, heading, quote or table is kept on the line before it."""
+    lines = textwrap.wrap(paragraph, width, break_long_words=False, break_on_hyphens=False,
+                          subsequent_indent=indent)
+    out: list[str] = []
+    for ln in lines:
+        bare = ln.strip()
+        if out and (bare.startswith(MARKDOWN_STARTS) or bare[:3].rstrip(".").isdigit() and ". " in bare[:4]):
+            out[-1] += " " + bare
+        else:
+            out.append(ln)
+    return out
 
 
 def text(sec: Mapping) -> list[str]:
     t = str(sec.get("text") or "").strip()
     return [t, ""] if t else []
+
+
+def wrap_page(lines: list[str]) -> list[str]:
+    """Every prose line of the page wrapped (tables, code, headings, images and link targets kept)."""
+    out, code = [], False
+    for ln in lines:
+        code ^= ln.startswith("```")
+        if code or ln.startswith("```") or len(ln) <= 120 or ln.startswith(("|", "#", "![", "[") ) and \
+                not ln.startswith("[^"):
+            out.append(ln)
+        else:
+            out += wrap(ln, indent="  " if ln.startswith("* ") else "    " if ln.startswith("[^") else "")
+    return out
 
 
 @dataclass
@@ -52,14 +97,30 @@ class Page:
     path: Path
     root: Path
     files: Path                                   # docs/results/: each section's own files
+    kept: Path | None = None                      # where the spec's own page keeps them (--out elsewhere)
     shown: list[tuple] = field(default_factory=list)     # (kind, suite, perturbation, row items, section title)
     margin: float | None = None                   # the spec's `margin`: what an unresolved interval rules out
+    tasks_note: str = ""                          # the spec's `eval_tasks_note`: why a suite evaluates some tasks
+    refs: dict[str, str] = field(default_factory=dict)   # short link -> anchor, listed once at the end
+    ids: dict[str, str] = field(default_factory=dict)    # section title -> id (the short links' names)
+    forest: list[tuple] = field(default_factory=list)     # the claims the forest plot draws
+
+    def __post_init__(self):
+        self.kept = self.kept or self.files
 
     def rel(self, p: Path) -> str:
         return os.path.relpath(Path(p).resolve(), self.path.parent.resolve()).replace(os.sep, "/")
 
     def link(self, title: str) -> str:
         return f"[{title}](#{anchor(title)})"
+
+    def ref(self, key: str, title: str) -> str:
+        """A short reference-style link ``[key]`` to a section (``definitions`` lists its target)."""
+        self.refs[key] = anchor(title)
+        return f"[{key}]"
+
+    def definitions(self) -> list[str]:
+        return [f"[{k}]: #{a}" for k, a in self.refs.items()] + [""] if self.refs else []
 
     def unrepeated(self, t: Table, title: str) -> tuple[list[list[str]], list[tuple[str, str]]]:
         """The rows of ``t`` not shown yet, and (row, earlier section) for those left out; registers them."""
@@ -81,8 +142,32 @@ class Page:
 class ReportSection:
     spec: dict
     report: Report | None            # None: nothing run yet
-    comparisons: pd.DataFrame | None
+    comparisons: pd.DataFrame | None  # on the design's runs (confirmatory)
     times: dict | None
+    rows: pd.DataFrame | None = None     # the design's rows (all rows where no design is declared)
+    summary: pd.DataFrame | None = None  # and their summary over seeds
+    beyond: list[str] = field(default_factory=list)   # the runs outside the design, e.g. "uvt / ... seed 2"
+
+    def cells(self, exploratory: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """(rows, summary) a verdict reads: the design's runs, or every run (exploratory)."""
+        return (self.report.rows, self.report.summary) if exploratory or self.rows is None else \
+            (self.rows, self.summary)
+
+
+def design_rows(rep: Report, design: Mapping | None) -> tuple[pd.DataFrame, list[str]]:
+    """The rows of the runs the declared ``design`` names (its seeds, budgets and episodes per task), and
+    the runs left out as beyond it. No design: every row, nothing left out."""
+    rows = rep.rows
+    if not design:
+        return rows, []
+    seeds, budgets, ept = design["seeds"], design.get("budgets"), design.get("episodes_per_task")
+    unperturbed = rows[(rows["perturbation"] == NO_PERTURBATION) & (rows["task"] != SUITE_ROW)]
+    other_trials = {r.path for r, n in zip(unperturbed["run"], unperturbed["n_trials"]) if ept and n != ept}
+    keep = rows["seed"].isin(seeds) & rows["run"].map(lambda r: r.path not in other_trials)
+    if budgets:
+        keep &= rows["step"].isin(budgets)
+    out = {(m, s): None for m, s, k in zip(rows["method"], rows["seed"], keep) if not k}
+    return rows[keep], [f"`{m}` seed {s}" for m, s in out]
 
 
 def has_runs(d: Path) -> bool:
@@ -122,12 +207,16 @@ def report_section(sec: dict, dirs: list[Path], page: Page, others: list, progre
         f" --out {os.path.relpath(out, page.root)}"
     rep = build_report(present, out, ignore=tuple(sec.get("ignore", [])), command=command, progress=progress,
                        root=page.root)
+    rows, beyond = design_rows(rep, sec.get("design"))
+    summary = summarize(rows, rep.extras, rep.methods)
     spec, comps = sec.get("compare"), None
-    if spec and not rep.summary.empty:
-        comps = compare(rep.summary, rep.rows, rep.labels, spec.get("baseline") or {}, spec.get("against") or [],
+    if spec and not summary.empty:
+        comps = compare(summary, rows, rep.labels, spec.get("baseline") or {}, spec.get("against") or [],
                         within=tuple(spec.get("within", ["head"])), tasks=spec.get("tasks"),
                         perturbations=spec.get("perturbations"))
-    return ReportSection(sec, rep, comps, job_times(rep.runs, others))
+    if comps is not None:
+        comparisons_csv(comps.copy(), out / "comparisons.csv")
+    return ReportSection(sec, rep, comps, job_times(rep.runs, others), rows, summary, beyond)
 
 
 def cell_name(perturbation: str, task: str, step: int) -> str:
@@ -142,64 +231,97 @@ def render_report(s: ReportSection, page: Page) -> list[str]:
         cmds = sec.get("commands") or []
         return out + ["**Not run yet.** " + ("It is made by:" if cmds else ""), "", *commands(cmds)]
     rep, note = s.report, f"[^{sec['id']}]"
-    out += commands(sec.get("commands"))
+    out += commands(sec.get("commands"), page, sec["id"])
     if rep.summary.empty:
         return out + [f"**Not run yet:** {len(rep.runs)} job director{'y' if len(rep.runs) == 1 else 'ies'}, "
                       "none has evaluated a policy so far.", ""]
+    invalid = sec.get("invalid_perturbed")
     captions = {"III": "Suite success (`{suite}`), mean [95 % CI] over seeds",
-                "I": "Per task and suite average (`{suite}`, {what}), mean [95 % CI] over seeds",
                 "perturbation": "Suite success by perturbation (`{suite}`)"}
     for kind in sec.get("tables") or ["III"]:
-        for t in rep.tables(kind):
+        if kind == "I":       # per task: too wide to read on the page, a CSV to open
+            out += [f"Per task and suite, mean and 95 % CI over seeds{note}: "
+                    f"[table_I.csv]({page.rel(rep.files['table_I'])}).", ""]
+            note = ""
+            continue
+        for t in rep.tables(kind) if not (invalid and kind == "perturbation") else []:
             body, dropped = page.unrepeated(t, sec["title"])
-            what = "unperturbed" if t.perturbation == NO_PERTURBATION else "all perturbations pooled"
-            out += [captions[kind].format(suite=t.suite, what=what) + note + ":", ""]
+            out += [captions[kind].format(suite=t.suite) + note + ":", ""]
             note = ""
             out += [markdown(t.header, body, t.right)] if body else []
             if dropped:
                 where = dict.fromkeys(s for _r, s in dropped)
-                out += ["Not repeated here, as in " + ", ".join(page.link(w) for w in where) + ": the rows "
+                out += ["Not repeated here, as in " + ", ".join(page.ref(page.ids.get(w, w), w) for w in where)
+                        + ": the rows "
                         + ", ".join(f"`{r}`" for r, _s in dropped) + ".", ""]
+    if invalid:
+        out += [f"**Perturbed numbers not shown:** {invalid}", ""]
     for key, caption in (("plot", "success vs training step"), ("plot_perturbed", "perturbed, pooled")):
-        if key in rep.files:
+        if key in rep.files and not (invalid and key == "plot_perturbed"):
             out += [f"![{caption}]({page.rel(rep.files[key])})", ""]
-    out += render_comparisons(s.comparisons, page.margin)
-    if sec.get("outcomes"):
+    comps = s.comparisons
+    if comps is not None and invalid:
+        comps = comps[comps["perturbation"] == NO_PERTURBATION]
+    out += render_comparisons(comps, page.margin, page.rel(rep.out / "comparisons.csv"))
+    if s.beyond:
+        out += ["Beyond the design (exploratory, not in these verdicts): " + ", ".join(s.beyond) + ".", ""]
+    if "outcomes" in rep.files and sec.get("outcomes") == "csv":
+        out += [f"How the episodes end: [outcomes.csv]({page.rel(rep.files['outcomes'])}).", ""]
+    if sec.get("outcomes") is True:
         for suite, (header, body, right) in rep.outcome_tables():
             out += [f"How the episodes end (`{suite}`, unperturbed, seeds pooled), % of each method's episodes:", "",
                     markdown(header, body, right)]
     n = len(rep.issues)
-    out += [f"[^{sec['id']}]: Read {len(rep.runs)} run(s), {sum(r.state == 'done' for r in rep.runs)} finished; "
-            f"full report: [{page.rel(rep.files['report'])}]({page.rel(rep.files['report'])}) (tables as CSV next to "
-            f"it). {times_line(s.times)} Missing or unfinished: {n} entr{'y' if n == 1 else 'ies'}"
-            + (" (listed in the report's last section)." if n else "."), ""]
-    return out
+    foot = (f"[^{sec['id']}]: {len(rep.runs)} runs, {sum(r.state == 'done' for r in rep.runs)} finished "
+            f"([report]({page.rel(rep.files['report'])})). {times_line(s.times)} Missing or unfinished: {n}"
+            + (" (in the report)." if n else "."))
+    return out + [foot, ""]
 
 
-def render_comparisons(comps: pd.DataFrame | None, margin: float | None = None) -> list[str]:
+def comparisons_csv(comps: pd.DataFrame, path: Path) -> None:
+    """Every cell's comparison, the paired difference in its own columns."""
+    p = comps.pop("paired") if "paired" in comps else pd.Series([None] * len(comps))
+    for k in ("delta", "low", "high", "units"):
+        comps[f"paired_{k}"] = [getattr(x, k) if x is not None else None for x in p]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    comps.to_csv(path, index=False, lineterminator="\r\n")
+
+
+def render_comparisons(comps: pd.DataFrame | None, margin: float | None = None, csv: str | None = None) -> list[str]:
+    """The suite cells' comparisons (every cell: the CSV)."""
     if comps is None:
         return []
     if comps.empty:
         return ["**Comparisons:** none yet (a method and its baseline must both have evaluated a cell).", ""]
     v = comps["verdict"]
-    out = [f"**Comparisons**, method − baseline per cell ({len(comps)} cells: {(v == HIGHER).sum()} higher, "
-           f"{(v == LOWER).sum()} lower, {(~v.isin([HIGHER, LOWER])).sum()} not resolved; the rule: "
-           "[Statistics](#statistics)):", ""]
-    for (m, b), g in comps.groupby(["method", "baseline"], sort=False):
-        out += [f"`{m}` vs `{b}`:", "", markdown(
-            ["cell", "method", "baseline", "seeds × episodes", "Δ (points)", "95 % CI of Δ", "P(method > baseline)",
-             "verdict"],
-            [[cell_name(r.perturbation, r.task, r.step), f"{100 * r.mean:.1f}", f"{100 * r.base_mean:.1f}",
-              f"{r.seeds} × {r.episodes} vs {r.base_seeds} × {r.base_episodes}", points(r.delta),
-              interval(r.low, r.high), f"{r.p_improve:.2f}", f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER)
-              else ruled_out(r.verdict, r.low, r.high, margin)] for r in g.itertuples()],
-            [False, True, True, False, True, False, True, False])]
+    out = [f"**Comparisons** on the design's runs ({len(comps)} cells: {(v == HIGHER).sum()} higher, "
+           f"{(v == LOWER).sum()} lower, {(~v.isin([HIGHER, LOWER])).sum()} not resolved"
+           + (f"; all in [comparisons.csv]({csv})" if csv else "") + "), suite cells:", ""]
+    suite = comps[comps["task"] == SUITE_ROW]
+    header = ["method − baseline", "cell", "Δ", "whole-seed CI", "Welch t-CI", "paired by init state", "verdict"]
+    out += [markdown(header,
+                     [[short_pair(r.method, r.baseline), cell_name(r.perturbation, r.task, r.step), points(r.delta),
+                       interval(r.low, r.high), interval(r.t_low, r.t_high), paired_text(r.paired),
+                       f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER) else
+                       ruled_out(r.verdict, r.low, r.high, margin)] for r in suite.itertuples()],
+                     [False, False, True, False, False, False, False])]
     return out
+
+
+def short_pair(method: str, base: str) -> str:
+    """``method − baseline`` without the label parts they share (the head both use, ...)."""
+    m, b = method.split(" / "), base.split(" / ")
+    keep = [i for i in range(max(len(m), len(b))) if i >= min(len(m), len(b)) or m[i] != b[i]] or [0]
+    return " / ".join(m[i] for i in keep if i < len(m)) + " − " + " / ".join(b[i] for i in keep if i < len(b))
+
+
+def paired_text(p) -> str:
+    return "—" if p is None else f"{points(p.delta)} {interval(p.low, p.high)} ({p.units})"
 
 
 # -- run sections --------------------------------------------------------------------------------------
 def render_run(sec: dict, page: Page) -> list[str]:
-    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"))]
+    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"), page, sec["id"])]
     d = page.root / sec["dir"]
     mpath = d / "metrics.json"
     if not mpath.is_file():
@@ -216,7 +338,7 @@ def render_run(sec: dict, page: Page) -> list[str]:
                      [False, False, True])]
     tables = sorted((p for p in d.glob("results_*.md") if p.stem.split("_")[1].isdigit()),
                     key=lambda p: int(p.stem.split("_")[1]))
-    for t in tables:   # every evaluated budget: the run's learning curve
-        out += [f"Evaluation at {t.stem.split('_')[1]} steps, from [{t.name}]({page.rel(t)}):", "",
-                t.read_text().strip(), ""]
+    if tables:   # every evaluated budget: the run's learning curve (the README quotes it)
+        out += ["Its evaluations (per task): " + ", ".join(f"[{t.stem.split('_')[1]} steps]({page.rel(t)})"
+                                                          for t in tables) + ".", ""]
     return out
