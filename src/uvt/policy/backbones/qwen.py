@@ -43,7 +43,9 @@ def _language_model(lm_path: str | None, text: dict | None, vocab_size: int | No
     if not load_weights:
         cfg = AutoConfig.from_pretrained(path, local_files_only=True)
         cfg._attn_implementation = attn
-        return AutoModel.from_config(cfg)
+        # from_config builds in the directory's saved dtype (bf16 for Qwen2.5's release); the weights
+        # from the checkpoint are fp32, as the load_weights path gives them.
+        return AutoModel.from_config(cfg).to(torch.float32)
     # AutoModel on a *ForCausalLM directory gives the base decoder (no LM head), which is all we need.
     return AutoModel.from_pretrained(path, local_files_only=True, dtype=torch.float32, attn_implementation=attn)
 
