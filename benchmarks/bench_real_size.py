@@ -247,7 +247,11 @@ def job_layer_flops(family: str, dirs: Path) -> dict:
         lv = published_config("siglip-base-patch16-224").num_hidden_layers
         lt, vis_bwd = published_config("qwen2.5-0.5b").num_hidden_layers, 2
     f, b = fwd.get_total_flops(), bwd.get_total_flops()
+    # The head's blocks (full depth here): what their K/V projections of the backbone states cost.
+    blocks = {k: v for k, v in per.items() if ".blocks." in k and k.count(".") == 2}
+    kv = sum(v for k, v in per.items() if ".blocks." in k and (k.endswith("attn.kv.0") or k.endswith("_attn.kv.0")))
     return {"reduced_forward": f, "reduced_backward": b, "vision_layer_forward": vis, "lm_layer_forward": lm,
+            "head_blocks_forward": sum(blocks.values()), "head_backbone_kv_forward": kv,
             "flops_forward": f + (lv - 1) * vis + (lt - 1) * lm,
             "flops_backward": b + (lt - 1) * lm + (lv - 1) * vis * vis_bwd, "extrapolated_to_layers": [lv, lt],
             "peak_rss_gib": peak_rss_gib()}

@@ -100,10 +100,46 @@ def _ok(row: dict | None) -> bool:
     return bool(row) and "error" not in row
 
 
+def _flops(rows: dict, name: str) -> float | None:
+    r = rows.get(name)
+    return r["flops_forward"] + r["flops_backward"] if _ok(r) and "flops_forward" in r else None
+
+
+def measured_table(res: dict) -> str:
+    """The measured rows of a results file, one per job."""
+    lines = ["| policy | job | params total / trainable | load | step (s) | peak RSS | other |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for family, rows in res["families"].items():
+        for name, r in rows.items():
+            if name == "layer-flops":
+                continue
+            if not _ok(r):
+                lines.append(f"| {family} | {name} | {r.get('error', 'missing')} | | | | |")
+                continue
+            params = (f"{r['params_total'] / 1e9:.3f} B / {r['params_trainable'] / 1e6:.1f} M"
+                      if "params_total" in r else "")
+            load = f"{r['load_s']:.0f} s" if "load_s" in r else ""
+            step = ", ".join(f"{t:.1f}" for t in r.get("step_s", []))
+            if name == "ckpt":
+                other = (f"{r['ckpt_gib']:.2f} GiB checkpoint, saved in {r['save_s']:.0f} s, load_policy "
+                         f"{r['load_policy_s']:.0f} s, predict_action {r['predict_first_s']:.1f} s first / "
+                         f"{r['predict_s']:.1f} s next, chunk {r['chunk_shape']}")
+            elif name == "serve":
+                other = (f"socket open after {r['ready_s']:.0f} s, one request {r['request_first_s']:.1f} s first / "
+                         f"{r['request_s']:.1f} s next (server's infer {r['server_infer_ms']:.0f} ms), "
+                         f"actions {r['actions_shape']}")
+            else:
+                other = (f"{(r['flops_forward'] + r['flops_backward']) / 1e12:.2f} TFLOP / step, loss {r['loss']:.2f}"
+                         if "flops_forward" in r else "")
+            lines.append(f"| {family} | {name} | {params} | {load} | {step} | {r['peak_rss_gib']:.1f} GiB | {other} |")
+    return "\n".join(lines)
+
+
 def paper_tables(res: dict) -> str:
     """FLOPs per step, memory per GPU and H100-hours from a results file of bench_real_size.py."""
     units = all_units()
     batch = res.get("batch", 1)
+    head = [measured_table(res), ""]
     out = [f"On paper, from {res.get('dirs')} (batch {batch}, {res.get('image_size', 224)} px, 2 views); "
            f"MFU {MFU:.0%} assumed, H100 {H100_BF16 / 1e12:.1f} TFLOP/s bf16 dense.", "",
            "| policy | FLOPs / step, LoRA (fwd + bwd, FlopCounterMode) | full FT (3 x fwd) | per sample | "
@@ -135,8 +171,8 @@ def paper_tables(res: dict) -> str:
         row = res["families"].get(family, {}).get("uvt-fp32")
         act = f"{row['peak_rss_gib'] - lora / GIB:.1f} GiB" if _ok(row) else "not measured"
         out.append(f"| {family} | {lora / GIB:.1f} GiB | {full / GIB:.1f} GiB | {fsdp / GIB:.1f} GiB | {act} |")
-    out += ["", "| policy | uvt / reference step, fp32 | bf16 | bf16 / fp32 (uvt) | UVT / action target, fp32 |",
-            "| --- | --- | --- | --- | --- |"]
+    out += ["", "| policy | uvt / reference step, fp32 | bf16 | bf16 / fp32 (uvt) | UVT / action target, fp32 | "
+            "UVT / action FLOPs | uvt / reference FLOPs |", "| --- | --- | --- | --- | --- | --- | --- |"]
     def t(rows: dict, name: str) -> float | None:
         r = rows.get(name)
         return min(r["step_s"]) if _ok(r) and r.get("step_s") else None
@@ -144,9 +180,11 @@ def paper_tables(res: dict) -> str:
     for family, rows in res["families"].items():
         cells = [(t(rows, "uvt-fp32"), t(rows, "ref-fp32")), (t(rows, "uvt-bf16"), t(rows, "ref-bf16")),
                  (t(rows, "uvt-bf16"), t(rows, "uvt-fp32")), (t(rows, "uvt-fp32"), t(rows, "action-fp32"))]
-        out.append(f"| {family} | " + " | ".join(f"{a / b:.2f}" if a and b else "not measured" for a, b in cells)
+        cells += [(_flops(rows, "uvt-fp32"), _flops(rows, "action-fp32")),
+                  (_flops(rows, "uvt-fp32"), _flops(rows, "ref-fp32"))]
+        out.append(f"| {family} | " + " | ".join(f"{a / b:.4g}" if a and b else "not measured" for a, b in cells)
                    + " |")
-    return "\n".join(out)
+    return "\n".join(head + out)
 
 
 if __name__ == "__main__":
