@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from uvt.core.cache import ArtifactCache, cached_stage
 from uvt.core.config import stage_key
@@ -166,6 +166,11 @@ def run(cfg: DictConfig) -> dict:
         print("suite success by training step: " + ", ".join(f"{s}: {100 * float(history[s]):.1f} %" for s in steps))
         print("longer runs, on all tasks and on LIBERO, with seeds and intervals: docs/results.md "
               "(python -m uvt.report.results regenerates it)")
+        from uvt.pipeline.evidence import evidence_lines
+
+        for line in evidence_lines(str(OmegaConf.select(cfg, "head.name", default="")),
+                                   str(OmegaConf.select(cfg, "target.name", default=""))):
+            print(line)
     print(f"outputs: {run_dir}")
     write_json_atomic(run_dir / METRICS_FILE, _floats(summary))
     log.info("metrics: %s", run_dir / METRICS_FILE)
