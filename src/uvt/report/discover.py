@@ -69,7 +69,9 @@ def sweep_grid(root: Path) -> tuple[list[GridPoint], str | None]:
     try:
         parser = OverridesParser.create()
         lines = [f"{k}={v}" for k, v in params.items()] + task
-        jobs = _grid(parser.parse_overrides(lines))
+        # One override per key, the last one: a command-line sweep replaces the sweeper's params for its key,
+        # as Hydra's basic sweeper does (`-m +sweep=x seed=0,1` runs seeds 0 and 1 only).
+        jobs = _grid(list({o.get_key_element(): o for o in parser.parse_overrides(lines)}.values()))
     except Exception as e:
         return [], f"has a sweep that cannot be expanded here ({type(e).__name__}: {e})"
     points = []

@@ -40,8 +40,9 @@ from uvt.report.stats import LEVEL, MIN_SEEDS, N_BOOT
 MARGIN_RULE = ("A plain not resolved says what its interval rules out at m = {m:g} points (the spec's `margin`): "
                "**no gain ≥ m** (it ends below +m), **no loss ≥ m** (it starts above −m), or **within ±m**.")
 
-RULE = ("Each comparison uses the runs of its section's declared design (`design:` in the spec, fixed before the "
-        "runs); runs beyond it are exploratory. A seed (one policy on every task) is the unit: each of "
+RULE = ("Each comparison uses the runs of its section's declared design (`design:` in the spec); runs beyond it "
+        "are exploratory. This page's designs were written after their runs, from their launch commands; a new "
+        "section declares its design before its first run. A seed (one policy on every task) is the unit: each of "
         f"{N_BOOT} bootstrap draws, seeded by the cell's name, takes one set of seed indices for all tasks of a "
         "side, then redraws each drawn seed's episodes per task; the spread is widened to the t quantile (Welch's "
         "df) and by √(n / (n − 1)) a side (Hesterberg's expanded percentile interval). Welch's t-interval over the "
