@@ -213,6 +213,19 @@ def _same_state_dicts(a: dict, b: dict) -> None:
         assert torch.equal(a[k], b[k]), k
 
 
+def _killed_twice_then_finished(cmd, env, tmp: Path, cache: Path, stage: str, kill_at: tuple[int, int],
+                                resume_ckpt: str, resumed_text: str) -> int:
+    """Kill a cached stage's build at ``kill_at[0]``, check it kept its checkpoint in the cache's work dir and
+    published nothing, kill it again at ``kill_at[1]``, then let it finish; the first kill's last shown step."""
+    shown = _run_killed_at(cmd, env, tmp, tmp / "killed0.log", kill_at[0])
+    assert len(list(cache.glob(f"{stage}/.work-*/{resume_ckpt}"))) == 1
+    assert not [p for p in (cache / stage).iterdir() if not p.name.startswith(".")], "no artifact may be published"
+    _run_killed_at(cmd, env, tmp, tmp / "killed1.log", kill_at[1])
+    text = _run(cmd, env, tmp, tmp / "finished.log")
+    assert resumed_text in text and not list(cache.glob(f"{stage}/.work-*"))
+    return shown
+
+
 def _recorded_resumes(run_dir: Path, stage: str) -> list[int]:
     """The resume steps of ``stage`` in the run's status.json and metrics.json (they must agree)."""
     status = json.loads((run_dir / "status.json").read_text())
@@ -274,14 +287,9 @@ def test_lam_killed_at_any_step_resumes_in_its_work_dir_and_ends_the_same(smoke_
     ref = _Background(_cmd(tmp_path / "ref_out", *LAM, "run_name=ref"), _env(tmp_path, ref_cache), tmp_path,
                       tmp_path / "ref.log")
     env, cmd = _env(tmp_path, cache), _cmd(tmp_path / "out", *LAM, "run_name=killed")
-    shown = _run_killed_at(cmd, env, tmp_path, tmp_path / "killed0.log", 13)
+    shown = _killed_twice_then_finished(cmd, env, tmp_path, cache, "lam", (13, 27), "checkpoints/last.ckpt",
+                                        "resuming the LAM from")
     assert shown < 40
-    work = list(cache.glob("lam/.work-*"))
-    assert len(work) == 1 and (work[0] / "checkpoints" / "last.ckpt").is_file()
-    assert not [p for p in (cache / "lam").iterdir() if not p.name.startswith(".")], "no artifact may be published"
-    _run_killed_at(cmd, env, tmp_path, tmp_path / "killed1.log", 27)
-    text = _run(cmd, env, tmp_path, tmp_path / "finished.log")
-    assert "resuming the LAM from" in text and not list(cache.glob("lam/.work-*"))
     ref.wait()
 
     steps = _recorded_resumes(tmp_path / "out" / "killed", "lam")
@@ -316,12 +324,8 @@ def test_mvae_killed_at_any_step_resumes_in_its_work_dir_and_ends_the_same(tmp_p
                       tmp_path, tmp_path / "ref.log")
     cache = tmp_path / "cache"
     env, cmd = _env(tmp_path, cache), _cmd(tmp_path / "out", *MVAE, "run_name=killed")
-    _run_killed_at(cmd, env, tmp_path, tmp_path / "killed0.log", 100)
-    assert len(list(cache.glob("mvae/.work-*/resume/last.ckpt"))) == 1
-    assert not [p for p in (cache / "mvae").iterdir() if not p.name.startswith(".")], "no artifact may be published"
-    _run_killed_at(cmd, env, tmp_path, tmp_path / "killed1.log", 200)
-    text = _run(cmd, env, tmp_path, tmp_path / "finished.log")
-    assert "resuming the MVAE from" in text and not list(cache.glob("mvae/.work-*"))
+    _killed_twice_then_finished(cmd, env, tmp_path, cache, "mvae", (100, 200), "resume/last.ckpt",
+                                "resuming the MVAE from")
     ref.wait()
 
     steps = _recorded_resumes(tmp_path / "out" / "killed", "mvae")
