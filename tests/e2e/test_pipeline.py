@@ -98,7 +98,7 @@ def test_flow_diagnostics_of_the_smoke_run_finished_and_mid_training(smoke, monk
     monkeypatch.setenv("UVT_CACHE", str(tmp / "cache"))
     done = flow.main([f"run_dir={run}", "batches=1"])
     assert done["target"] == "uvt" and done["u_spread"]["rows"] > 0
-    assert (run / "flow_diagnostics.json").is_file()
+    assert (run / "analysis" / "flow_diagnostics.json").is_file()   # kept with the run's record
     # A run still training has no metrics.json: its upstream artifacts are found in the cache by key.
     live = tmp_path / "live"
     (live / ".hydra").mkdir(parents=True)
@@ -106,4 +106,4 @@ def test_flow_diagnostics_of_the_smoke_run_finished_and_mid_training(smoke, monk
         (live / ".hydra" / f).write_bytes((run / ".hydra" / f).read_bytes())
     mid = flow.main([f"run_dir={live}", "batches=1", f"ckpt={run / 'policy.ckpt'}"])
     assert mid["true_target_decoded_l1"] == done["true_target_decoded_l1"]
-    assert (live / "flow_diagnostics_policy.json").is_file()
+    assert (live / "analysis" / "flow_diagnostics_policy.json").is_file()

@@ -10,13 +10,13 @@ For a flow policy (target action or uvt) on validation batches:
 All in normalised action units (q01/q99 -> [-1, 1]), as the policy's val/action_l1.
 
 ``python -m uvt.analysis.flow run_dir=outputs/uvt_pi05`` prints the table and writes
-``<run dir>/flow_diagnostics.json``; ``ckpt=<run dir>/checkpoints/last.ckpt`` measures a run that is still
-training (its upstream artifacts are found in the cache by their keys).
+``<run dir>/analysis/flow_diagnostics.json`` (kept with the run's record, like the other analyses);
+``ckpt=<run dir>/checkpoints/last.ckpt`` measures a run that is still training (its upstream artifacts are
+found in the cache by their keys) and writes ``analysis/flow_diagnostics_<ckpt stem>.json``.
 """
 
 from __future__ import annotations
 
-import json
 import sys
 from collections import defaultdict
 from collections.abc import Sequence
@@ -36,9 +36,11 @@ from uvt.analysis.io import (
     resolve_run_dir,
     stage_path,
 )
+from uvt.core.fileio import write_json_atomic
 from uvt.policy.targets.base import action_weights, masked_mean
 
 T_EDGES = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+ANALYSIS_DIR = "analysis"   # a run's analyses; its record keeps analysis/*.json (uvt.report.records)
 
 
 def u_spread(u: np.ndarray) -> dict:
@@ -205,8 +207,8 @@ def main(argv: Sequence[str]) -> dict:
         if not isinstance(v, list):
             print(f"{k:40s} {v if not isinstance(v, float) else f'{v:.4f}'}")
     name = "flow_diagnostics.json" if not kw.get("ckpt") else f"flow_diagnostics_{Path(kw['ckpt']).stem}.json"
-    (run_dir / name).write_text(json.dumps(out, indent=2))
-    print(f"wrote {run_dir / name}")
+    write_json_atomic(run_dir / ANALYSIS_DIR / name, out)
+    print(f"wrote {run_dir / ANALYSIS_DIR / name}")
     return out
 
 
