@@ -23,10 +23,16 @@ def test_suite_rows_of_the_target_against_action_are_quoted(tmp_path):
         {**base, "method": "uvt+univla_like / flow_matching", "task": "(suite)"},
         {**base, "method": "uvt+univla_like / flow_matching", "task": "Lift"},             # a task row: not quoted
         {**base, "method": "two_head+univla_like / flow_matching", "task": "(suite)"},     # another method
-        {**base, "method": "uvt+univla_like / flow_matching", "task": "(suite)", "perturbation": "camera"}])
+        {**base, "method": "uvt+univla_like / flow_matching", "task": "(suite)", "perturbation": "camera"},
+        # a screen's changed variant is not the main job; its default variant is, even without an interval
+        {**base, "method": "uvt+univla_like / flow_matching / variant=uvt_flow_std", "task": "(suite)"},
+        {**base, "method": "uvt+univla_like / flow_matching / variant=uvt", "task": "(suite)", "step": "4000",
+         "low": "", "high": "", "verdict": "not resolved (2 vs 2 seeds)"}])
     lines = evidence_lines("flow_matching", "uvt", tmp_path)
     assert lines == ["uvt vs action, flow_matching head, the main job's tasks (single_arm @ 2000, 2 vs 2 seeds): "
-                     "+5.0 points [-10.0, +20.0], not resolved (docs/results.md, section flow_screen)"]
+                     "+5.0 points [-10.0, +20.0], not resolved (docs/results.md, section flow_screen)",
+                     "uvt vs action, flow_matching head, the main job's tasks (single_arm @ 4000, 2 vs 2 seeds): "
+                     "+5.0 points, not resolved (2 vs 2 seeds) (docs/results.md, section flow_screen)"]
     assert evidence_lines("regression", "uvt", tmp_path) == []
     assert evidence_lines("flow_matching", "uvt", tmp_path / "none") == []
 

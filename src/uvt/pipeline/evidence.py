@@ -22,10 +22,19 @@ def evidence_lines(head: str, target: str, results_dir: Path = RESULTS) -> list[
             continue
         with f.open(newline="") as fh:
             rows = [r for r in csv.DictReader(fh) if r["task"] == "(suite)" and r["baseline"].startswith("action")
-                    and r["method"].split(" / ")[0].split("+")[0] == target and r.get("perturbation", "none") == "none"]
+                    and r["method"].split(" / ")[0].split("+")[0] == target and r.get("perturbation", "none") == "none"
+                    and _default_variant(r["method"], target)]
         for r in rows:
-            d, lo, hi = (100 * float(r[k]) for k in ("delta", "low", "high"))
+            d = 100 * float(r["delta"])
+            interval = (f" [{100 * float(r['low']):+.1f}, {100 * float(r['high']):+.1f}]"
+                        if r.get("low") and r.get("high") else "")     # too few seeds for an interval: none
             lines.append(f"{target} vs action, {head} head, {what} ({r['suite']} @ {r['step']}, {r['seeds']} vs "
-                         f"{r['base_seeds']} seeds): {d:+.1f} points [{lo:+.1f}, {hi:+.1f}], {r['verdict']} "
+                         f"{r['base_seeds']} seeds): {d:+.1f} points{interval}, {r['verdict']} "
                          f"(docs/results.md, section {section})")
     return lines
+
+
+def _default_variant(method: str, target: str) -> bool:
+    """A screen's changed variants (``.../ variant=uvt_flow_std``) are not what the main job runs."""
+    variants = [p.split("=", 1)[1] for p in method.split(" / ") if p.startswith("variant=")]
+    return not variants or variants == [target]
