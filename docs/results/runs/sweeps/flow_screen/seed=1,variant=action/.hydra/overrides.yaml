@@ -1,0 +1,4 @@
+- variant=action
+- seed=1
+- +sweep=flow_screen
+- num_threads=1
