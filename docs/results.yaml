@@ -283,6 +283,30 @@ sections:
       Table I's pi0.5-like policy (tiny PaliGemma, flow-matching head) on the action chunk and on u_t,
       same demos, LAM, MVAE, schedule and evaluation as the regression-head section above.
 
+  - id: flow_screen
+    kind: report
+    title: "The flow head's screen: UVT with one change at a time (flow_screen)"
+    dirs: [outputs/sweeps/flow_screen]
+    tables: [III]
+    design: {seeds: [0, 1], episodes_per_task: 20, budgets: [2000, 4000]}
+    compare:
+      baseline: {variant: action}
+      against: [{variant: uvt}, {variant: uvt_flow_std}, {variant: uvt_flow_tokens8}, {variant: uvt_flow_decode_low_t}]
+      tasks: ["(suite)"]
+    commands:
+      - python train.py -m +sweep=flow_screen seed=0 num_threads=1
+      - python train.py -m +sweep=flow_screen seed=1 num_threads=1
+      - python -m uvt.analysis.flow_screen dirs=outputs/sweeps/flow_screen measure=true
+    text: >-
+      Why UVT does not help the pi0.5-like flow-matching head (docs/policy.md, "UVT on the flow-matching
+      head"): the main job's data and schedule (Lift and Door, 50 scripted demos each, tiny PaliGemma,
+      4000 steps, evaluated at 2000 and 4000 steps on 20 trials per task), the action flow head against
+      UVT's default and against UVT with one change each (u standardised per dimension; u laid out as 8
+      tokens; the decode term only at flow times below 0.5). The design (variants, seeds 0 and 1, trials,
+      budgets) was committed in sweeps/flow_screen.yaml before any run; the two seeds ran in two lanes side
+      by side (one torch thread each) and share one LAM and one MVAE. A screen: with two seeds a side no
+      verdict can be "higher" or "lower"; it picks what earns more seeds.
+
   - id: libero_calibration
     kind: report
     title: "LIBERO calibration: the action baseline on LIBERO-Spatial at 1000, 2000 and 4000 steps"
