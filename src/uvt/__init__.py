@@ -22,7 +22,7 @@ if not OmegaConf.has_resolver("uvt.cwd"):
 def _dry_run_subdir(dry_run, output_dir) -> str | None:
     """``hydra.output_subdir``: ``.hydra``, except in a dry run over a job that has started (its
     ``status.json`` exists): a dry run only reads such a job and must not replace its saved config.
-    Never-started points still get ``.hydra`` (``uvt.report.records from-report --configs`` reads it)."""
+    Never-started points still get ``.hydra`` (``scripts/records_from_report.py --configs`` reads it)."""
     if dry_run and (Path(str(output_dir)) / "status.json").is_file():
         return None
     return ".hydra"

@@ -9,13 +9,14 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 from omegaconf import OmegaConf
 from report.fake_runs import BASE, COUNTS, _compose, _job
 
 from uvt.core import config as CC
 from uvt.report import build_report
-from uvt.report.records import from_report, keep, kept_files, restore
+from uvt.report.records import keep, kept_files, restore
 from uvt.report.results import build_results
 from uvt.sweep import status as ST
 
@@ -123,7 +124,19 @@ def test_restore_lets_a_relaunched_sweep_skip_the_finished_jobs(tmp_path):
     assert state.state == ST.DONE and ST.decide(state).run is False
 
 
+def _from_report_script():
+    """scripts/records_from_report.py (a one-off recovery, outside the package), loaded as a module."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "records_from_report.py"
+    spec = importlib.util.spec_from_file_location("records_from_report", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def test_from_report_makes_records_with_the_reports_numbers(tmp_path):
+    from_report = _from_report_script().from_report
     live = _sweep(tmp_path / "outputs" / "sweeps" / "abl")
     _job(live, f"{PREFIX},seed=0,target=two_head", ["seed=0", "target=two_head"], {4: COUNTS[("two_head", 0, 4)]},
          state="running")

@@ -83,7 +83,7 @@ class Run:
 
     @property
     def restored(self) -> bool:
-        """A record made from a generated report (``records.from_report``): done, without metrics.json."""
+        """A record made from a generated report (scripts/records_from_report.py): done, no metrics.json."""
         return bool((self.status or {}).get("restored_from"))
 
     @property
