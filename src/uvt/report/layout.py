@@ -9,28 +9,16 @@ import pandas as pd
 
 from uvt.eval.metrics import SUITE_ROW
 from uvt.report.methods import CORE, seed_key
+from uvt.report.render import table as markdown  # noqa: F401  (the one table helper)
 from uvt.report.runs import NO_LAM
 from uvt.report.table import CI_WILSON
 
 HEADERS = {"target": "target", "lam": "LAM", "head": "head"}
 WILSON_MARK = "†"
-WIDE = 120            # a table wider than this (characters) is written without column padding
 
 
 def pct(x: float) -> str:
     return f"{100 * x:.1f}"
-
-
-def markdown(header: Sequence[str], body: Sequence[Sequence], right: Sequence[bool] | None = None) -> str:
-    """A pipe table (tabulate); ``right``: which columns are right-aligned (numbers)."""
-    right = right or [False] * len(header)
-    df = pd.DataFrame([[str(c).replace("|", "\\|") for c in row] for row in body], columns=list(header))
-    md = df.to_markdown(index=False, disable_numparse=True, colalign=["right" if r else "left" for r in right])
-    if max(map(len, md.splitlines())) <= WIDE:
-        return md + "\n"
-    # too wide to read raw whatever its padding: unpadded cells (the same table once rendered)
-    rule = ["---:" if r else ":---" for r in right]
-    return "\n".join("| " + " | ".join(map(str, row)) + " |" for row in [list(df.columns), rule, *df.values]) + "\n"
 
 
 def cell_text(c, n_row: int) -> str:

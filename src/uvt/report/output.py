@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
+from collections import Counter
 from pathlib import Path
 
 import pandas as pd
@@ -11,9 +12,10 @@ import pandas as pd
 import uvt.report.layout as L
 from uvt.eval.metrics import NO_PERTURBATION, format_reasons
 from uvt.report.build import Report, collect, relpath
-from uvt.report.layout import HEADERS, WILSON_MARK, markdown
+from uvt.report.layout import HEADERS, WILSON_MARK
 from uvt.report.methods import CORE, seed_key
 from uvt.report.plot import plot_success
+from uvt.report.render import render, table
 from uvt.report.table import PERTURBED_ALL
 
 
@@ -70,95 +72,24 @@ def _write_csvs(rep: Report) -> None:
                                                          t.perturbation)])
 
 
-FILES = {"success_by_run": "tidy: one row per run × step × perturbation × suite × task (task `(suite)` = the "
-                           "suite pooled), counts, success and the run's Wilson CI",
-         "success_summary": "aggregated over seeds: mean, std, CI (and which kind), seeds, per-seed values",
-         "table_III": "Table III layout, wide", "table_I": "Table I layout (and its perturbed block), wide",
-         "runs": "every run dir: state, method, seed, expected and evaluated steps, issues",
-         "missing": "the Missing / unfinished list", "plot": "success vs step",
-         "outcomes": "how episodes end: per method × suite × step, each reason's count and share (unperturbed)",
-         "plot_perturbed": "success vs step, perturbations pooled"}
-
-
 def report_markdown(rep: Report) -> str:
     base = Path(os.path.commonpath([str(d.resolve()) for d in rep.dirs]))
-    now = _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
-    states: dict[str, int] = {}
-    for r in rep.runs:
-        states[r.state] = states.get(r.state, 0) + 1
-    n = len(rep.runs)
-    out = ["# uvt report", "", f"Made by `{rep.command}` on {now}." if rep.command else f"Made on {now}.",
-           f"Read {n} run director{'y' if n == 1 else 'ies'} "
-           f"({', '.join(f'{k} {s}' for s, k in sorted(states.items()))}) "
-           f"under `{relpath(base, Path.cwd())}` (paths below are relative to it); {len(rep.used)} with a policy "
-           f"evaluation config, {len(rep.methods)} method(s)."]
-    for g, k in rep.grid_sizes.items():
-        out.append(f"Sweep `{relpath(g, base)}`: " + (f"{k} grid point(s) in its multirun.yaml." if k is not None
-                   else "its multirun.yaml grid was not expanded (see Missing / unfinished)."))
-    out += ["", "Cells: success in % = (#full + 0.5 · #half) / #trials per run, then **mean [95 % CI] over seeds**: "
-            f"Student-t over the seeds' success rates (clipped to [0, 100]); `{WILSON_MARK}` = a single seed, whose CI "
-            "is the run's Wilson interval over its trials; `(n=k)` = only k of the row's seeds have this cell. `—` = "
-            "not evaluated. Columns `@ N` are the training steps at which the runs were evaluated. See docs/report.md.",
-            "", "## Methods", ""]
-    if rep.methods:
-        body = []
-        for m in rep.methods:
-            rs = [r for r in rep.used if r.method == m]
-            body.append([m, *(rep.labels[m][k] for k in CORE), *(rep.labels[m].get(e, "-") for e in rep.extras),
-                         " ".join(sorted({str(r.seed) for r in rs}, key=seed_key)), str(len(rs))])
-        out.append(markdown(["method", *(HEADERS[k] for k in CORE), *rep.extras, "seeds", "runs"], body))
-        if rep.extras:
-            out.append(f"Keys that vary across these runs and so split methods: "
-                       f"{', '.join(f'`{e}`' for e in rep.extras)}.\n")
-    else:
-        out.append("No run with a policy evaluation config.\n")
-    if rep.summary.empty:
-        out += ["## Results", "", "No evaluation results yet (no `eval/results_<step>.csv` in any run); see "
-                "Missing / unfinished below.", ""]
-    out += _tables(rep)
-    for suite, (header, body, right) in rep.outcome_tables():
-        out += [f"## How episodes end — suite `{suite}`", "", "Share of the unperturbed episodes of each method "
-                "and step (seeds pooled) by how they ended (the `reasons` of eval/results_<step>.csv):", "",
-                markdown(header, body, right)]
-    if rep.files.get("plot") or rep.files.get("plot_perturbed"):
-        out += ["## Success vs training step", ""]
-        if "plot" in rep.files:
-            out += ["Suite success (unperturbed), one panel per suite with every method on it, mean over seeds with "
-                    "the 95 % CI band (hollow points: one seed, Wilson CI).", "",
-                    f"![success vs step]({rep.files['plot'].name})", ""]
-        if "plot_perturbed" in rep.files:
-            out += ["All perturbations pooled:", "",
-                    f"![success vs step, perturbed]({rep.files['plot_perturbed'].name})", ""]
-    out += ["## Runs", "", markdown(["run dir", "method", "seed", "state", "evaluated steps"],
-                                    [[relpath(r.path, base), r.method or "—", "—" if r.seed is None else str(r.seed),
-                                      r.state, " ".join(map(str, sorted(r.evals))) or "—"] for r in rep.runs]),
-            "## Missing / unfinished", ""]
-    if rep.issues:
-        out.append(markdown(["where", "why"], [[relpath(i.where, base), i.why] for i in rep.issues]))
-    else:
-        out.append("Nothing: every run finished and was evaluated at every budget its config asks for"
-                   + (", and every grid point has a job directory." if rep.grid_sizes else ".") + "\n")
-    out += ["## Files", "", *(f"* [`{p.name}`]({p.name}): {FILES.get(k, '')}" for k, p in rep.files.items()
-                              if k != "report"), ""]
-    return "\n".join(out)
+    states = Counter(r.state for r in rep.runs)
+    return render("report.md.j2", rep=rep, now=_dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z"),
+                  states=", ".join(f"{k} {s}" for s, k in sorted(states.items())), base=relpath(base, Path.cwd()),
+                  grids=[(relpath(g, base), k) for g, k in rep.grid_sizes.items()], wilson=WILSON_MARK,
+                  methods=_methods_table(rep), unperturbed=NO_PERTURBATION,
+                  perturbations={s: [p for p in ps if p not in (NO_PERTURBATION, PERTURBED_ALL)]
+                                 for s, (_t, _s, ps) in rep.layout.items()},
+                  runs=[[relpath(r.path, base), r.method or "—", "—" if r.seed is None else str(r.seed), r.state,
+                         " ".join(map(str, sorted(r.evals))) or "—"] for r in rep.runs],
+                  issues=[[relpath(i.where, base), i.why] for i in rep.issues])
 
 
-def _tables(rep: Report) -> list[str]:
-    out = []
-    for t in rep.tables("III"):
-        out += [f"## Table III layout: suite success by target variant — suite `{t.suite}`", "",
-                "Rows: target variant (action baseline, two-head with each LAM, UVT) and head; columns: the suite's "
-                "success at each evaluated budget (training step).", "", t.markdown]
-    for t in rep.tables("I"):
-        if t.perturbation == NO_PERTURBATION:
-            out += [f"## Table I layout: per task and suite average — suite `{t.suite}`", "",
-                    "Rows: head × target (× LAM and varying keys); columns: each task's success and the suite average "
-                    "(all its episodes pooled) at each evaluated budget.", "", t.markdown]
-        else:
-            names = [p for p in rep.layout[t.suite][2] if p not in (NO_PERTURBATION, PERTURBED_ALL)]
-            out += [f"### Perturbed evaluation (LIBERO-Plus-like block) — suite `{t.suite}`", "",
-                    f"The same layout over every perturbed episode, the perturbations {', '.join(names)} pooled per "
-                    "run (equal trials: the mean over perturbations).", "", t.markdown]
-    for t in rep.tables("perturbation"):
-        out += [f"### Suite success by perturbation — suite `{t.suite}`", "", t.markdown]
-    return out
+def _methods_table(rep: Report) -> str:
+    body = []
+    for m in rep.methods:
+        rs = [r for r in rep.used if r.method == m]
+        body.append([m, *(rep.labels[m][k] for k in CORE), *(rep.labels[m].get(e, "-") for e in rep.extras),
+                     " ".join(sorted({str(r.seed) for r in rs}, key=seed_key)), str(len(rs))])
+    return table(["method", *(HEADERS[k] for k in CORE), *rep.extras, "seeds", "runs"], body)
