@@ -11,8 +11,7 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 
-from uvt.report.layout import markdown
-from uvt.report.results.sections import Page, commands, text
+from uvt.report.results.sections import Page, lines
 from uvt.report.stats import HIGHER, LOWER, RunTest, run_test, student_t_interval
 
 SPACES = {"u": "u_t", "a": "a_t"}
@@ -127,19 +126,11 @@ def smooth_verdict(d: RunTest) -> str:
 
 
 def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
-    sec = s.spec
-    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"), page, sec.get("id", "analysis"))]
-    if s.tsne:
-        rows = [[name, lab, SPACES[k], str(dict(s.tsne)[name]["spaces"][k].get("dim", "?")), fmt(m.get("silhouette")),
-                 fmt(m.get("knn_accuracy")), fmt(m.get("knn_chance")), str(m.get("n", "?"))]
-                for name, lab, mu, ma in s.clustering() for k, m in (("u", mu), ("a", ma))]
-        out += ["Cluster metrics in the original spaces (z-scored per feature; k-NN folds hold out whole demos):", "",
-                markdown(["run", "label", "space", "dim", "silhouette", "k-NN accuracy", "chance", "points"], rows,
-                         [False] * 4 + [True] * 4)]
-        out += [f"* {name}, by {lab}: {grouping_verdict(mu, ma)} (silhouette {fmt(mu.get('silhouette'))} vs "
-                f"{fmt(ma.get('silhouette'))}, k-NN accuracy {fmt(mu.get('knn_accuracy'))} vs "
-                f"{fmt(ma.get('knn_accuracy'))}, chance {fmt(mu.get('knn_chance'))})." for name, lab, mu, ma
-                in s.clustering()] + [""]
+    sec = {"id": "analysis", "text": "", "commands": [], **s.spec}     # a section made in code may leave them out
+    tsne_rows = [[name, lab, SPACES[k], str(dict(s.tsne)[name]["spaces"][k].get("dim", "?")), fmt(m.get("silhouette")),
+                  fmt(m.get("knn_accuracy")), fmt(m.get("knn_chance")), str(m.get("n", "?"))]
+                 for name, lab, mu, ma in s.clustering() for k, m in (("u", mu), ("a", ma))]
+    csv = None
     if s.smoothness:
         rows, demos = [], {}
         for name, data in s.smoothness:
@@ -157,30 +148,16 @@ def render_analysis(s: AnalysisSection, page: Page) -> list[str]:
         rows += [[", ".join(names) if len(names) < len(s.smoothness) else f"all {len(names)} runs", *row,
                   "1.00×", "1.00×"]
                  for row, names in demos.items()]
-        f = page.files / sec.get("id", "analysis") / "smoothness.csv"   # per run; the page compares groups
+        f = page.files / sec["id"] / "smoothness.csv"   # per run; the page compares groups
         f.parent.mkdir(parents=True, exist_ok=True)
         pd.DataFrame(rows, columns=SMOOTH_COLUMNS).to_csv(f, index=False, lineterminator="\r\n")
-        out += [f"Smoothness of the actions each policy executes open-loop on held-out demos, and of the demos "
-                f"themselves (normalised mean squared jerk, high-band energy; lower = smoother), per run: "
-                f"[smoothness.csv]({page.rel(f)}).", ""]
-    if s.lam:
-        out += ["The LAMs' codes (uvt.lam.metrics on held-out demos; docs/lam.md): codebook usage, the action they "
-                "carry (ridge probe R², NMI with action clusters, each against shuffled codes) and the next-frame "
-                "gain over a shuffled code (recon gap: PSNR dB, or feature MSE for a LAM that decodes features):",
-                "",
-                markdown(["run", *(c for c, _k in LAM_COLUMNS)],
-                         [[name, *(fmt(m.get(k)) for _c, k in LAM_COLUMNS)] for name, m in s.lam],
-                         [False] + [True] * len(LAM_COLUMNS))]
-    groups = s.groups() if s.jerk else []
-    if groups:
-        out += ["The policy's normalised jerk by group, mean [95 % t-CI] over runs; the verdict from an exact "
-                "permutation test over runs (one value per run: every split of the runs into the two groups):", "",
-                markdown(["group", "baseline", "jerk", "baseline jerk", "ratio", "Δ jerk", "p (two-sided)",
-                          "verdict"],
-                         [[g, b, jerk_cell(s.jerk[g]) if g in s.jerk else "no run yet",
-                           jerk_cell(s.jerk[b]) if b in s.jerk else "no run yet",
-                           *([f"{sum(s.jerk[g]) / len(s.jerk[g]) / (sum(s.jerk[b]) / len(s.jerk[b])):.2f}",
-                              f"{d.delta:+.3f}", f"{d.p:.2f}", smooth_verdict(d)] if d else ["—"] * 4)]
-                          for g, b, d in groups], [False, False, True, True, True, True, True, False])]
-    out += [*s.figures, ""] if s.figures else []
-    return out + (["Not run yet: " + "; ".join(s.missing) + ".", ""] if s.missing else [])
+        csv = page.rel(f)
+    mean = lambda xs: sum(xs) / len(xs)  # noqa: E731
+    groups = [[g, b, jerk_cell(s.jerk[g]) if g in s.jerk else "no run yet",
+               jerk_cell(s.jerk[b]) if b in s.jerk else "no run yet",
+               *([f"{mean(s.jerk[g]) / mean(s.jerk[b]):.2f}", f"{d.delta:+.3f}", f"{d.p:.2f}", smooth_verdict(d)]
+                 if d else ["—"] * 4)] for g, b, d in (s.groups() if s.jerk else [])]
+    return lines("analysis_section.md.j2", sec=sec, s=s, page=page, tsne_rows=tsne_rows, smoothness_csv=csv,
+                 lam_columns=LAM_COLUMNS,
+                 lam_rows=[[name, *(fmt(m.get(k)) for _c, k in LAM_COLUMNS)] for name, m in s.lam],
+                 groups=groups, grouping_verdict=grouping_verdict, fmt=fmt)

@@ -16,7 +16,7 @@ import numpy as np
 
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 from uvt.report.compare import cell_difference, match_methods
-from uvt.report.layout import markdown
+from uvt.report.render import render
 from uvt.report.results.analysis import MEASURES, AnalysisSection, smooth_verdict
 from uvt.report.results.sections import Page, ReportSection, cell_name, interval, points
 from uvt.report.runs import ReportError
@@ -25,7 +25,6 @@ from uvt.report.stats import HIGHER, LOWER, UNRESOLVED, ruled_out, run_test
 HEADER = ["claim", "paper", "ours: Δ [whole-seed CI]", "Welch t-CI", "verdict", "baseline: regime", "cell",
           "seeds × episodes", "§"]
 FLOOR, CEILING = 0.10, 0.90          # the baseline's success below / above which a difference means less
-FLOOR_ANSWERS = "lifts the policy off the floor sooner"
 FLOOR_SHORT = "off floor sooner?"        # what a floor row answers, in its cell
 
 
@@ -164,18 +163,5 @@ def claims_table(claims: list[dict], sections: dict, titles: dict, page: Page, s
         if ours.get("diff") is not None:
             page.forest.append((f"{c['claim']} [{c['section']}]", ours["diff"], ours["regime_name"],
                                 paper_delta(c["paper"])))
-    out = [markdown(HEADER, body)]
-    notes = [f"* Floor: baseline < {100 * FLOOR:.0f} % (ceiling > {100 * CEILING:.0f} %); such a row asks whether the "
-             f"method {FLOOR_ANSWERS}, not the paper's gain from the band. `(late)`: the baseline stopped rising."]
-    for (ev, trained), secs in subsets.items():
-        notes.append(f"* {', '.join(page.ref(x, titles[x]) for x in dict.fromkeys(secs))}: the suite cell pools "
-                     f"{len(ev)} of the {len(trained)} trained tasks ({', '.join(ev)})"
-                     + (f", {page.tasks_note}." if page.tasks_note else "."))
-    out += [*notes, ""]
-    if explore:
-        out += ["**Exploratory** (every run, the seeds beyond each section's declared design included: "
-                + "; ".join(f"{page.ref(k, titles[k])}: {', '.join(v)}" for k, v in beyond.items())
-                + "). Seeds added after a look at the results bias these rows; the verdicts above use the "
-                "design's runs only:", "",
-                markdown([h for h in HEADER if h != "paper"], explore)]
-    return out
+    return render("claims.md.j2", header=HEADER, body=body, explore=explore, subsets=subsets, beyond=beyond,
+                  page=page, floor=FLOOR, ceiling=CEILING, ref=lambda x: page.ref(x, titles[x])).split("\n")

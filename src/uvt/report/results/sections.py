@@ -16,9 +16,9 @@ from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 from uvt.report.build import Report, Table
 from uvt.report.compare import compare
 from uvt.report.discover import discover
-from uvt.report.layout import markdown
 from uvt.report.output import build_report
 from uvt.report.records import keep
+from uvt.report.render import render
 from uvt.report.results.times import job_times, times_line
 from uvt.report.runs import ReportError
 from uvt.report.stats import HIGHER, LOWER, ruled_out
@@ -41,17 +41,23 @@ def anchor(title: str) -> str:
 SHORT_COMMANDS = 240       # characters of commands shown on the page; longer ones go to a file it links
 
 
-def commands(cmds: Sequence[str] | None, page: Page | None = None, sec_id: str | None = None) -> list[str]:
-    """The commands that make a section's runs: inline, or (long, with ``page``) in ``<id>/commands.sh``."""
+def commands(cmds: Sequence[str] | None, page: Page | None = None, sec_id: str | None = None) -> str:
+    """The commands that make a section's runs, each line ending in a newline: inline, or (long, with
+    ``page``) in ``<id>/commands.sh``."""
     if not cmds:
-        return []
+        return ""
     if page is None or sum(map(len, cmds)) <= SHORT_COMMANDS:
-        return ["```bash", *cmds, "```", ""]
+        return "".join(f"{c}\n" for c in ["```bash", *cmds, "```"]) + "\n"
     f = page.files / sec_id / "commands.sh"
     f.parent.mkdir(parents=True, exist_ok=True)
     f.write_text("#!/usr/bin/env bash\n# The commands that make this section's runs (docs/results.yaml).\n"
                  + "\n".join(cmds) + "\n")
-    return [f"Made by the {len(cmds)} commands of [commands.sh]({page.rel(f)}) (e.g. `{cmds[0][:60]}…`).", ""]
+    return f"Made by the {len(cmds)} commands of [commands.sh]({page.rel(f)}) (e.g. `{cmds[0][:60]}…`).\n\n"
+
+
+def lines(template: str, **context) -> list[str]:
+    """A section rendered, as the page's lines (it ends in one blank line, as every section does)."""
+    return (render(template, commands=commands, **context).rstrip("\n") + "\n").split("\n")
 
 
 MARKDOWN_STARTS = ("- ", "+ ", "* ", "#", ">", "|", "=")
@@ -70,11 +76,6 @@ def wrap(paragraph: str, width: int = 116, indent: str = "") -> list[str]:
         else:
             out.append(ln)
     return out
-
-
-def text(sec: Mapping) -> list[str]:
-    t = str(sec.get("text") or "").strip()
-    return [t, ""] if t else []
 
 
 def wrap_page(lines: list[str]) -> list[str]:
@@ -118,6 +119,10 @@ class Page:
         """A short reference-style link ``[key]`` to a section (``definitions`` lists its target)."""
         self.refs[key] = anchor(title)
         return f"[{key}]"
+
+    def ref_list(self, titles) -> str:
+        """Short links to the sections of these titles, each once."""
+        return ", ".join(self.ref(self.ids.get(t, t), t) for t in dict.fromkeys(titles))
 
     def definitions(self) -> list[str]:
         return [f"[{k}]: #{a}" for k, a in self.refs.items()] + [""] if self.refs else []
@@ -225,57 +230,17 @@ def cell_name(perturbation: str, task: str, step: int) -> str:
 
 
 def render_report(s: ReportSection, page: Page) -> list[str]:
-    sec = s.spec
-    out = [f"## {sec['title']}", "", *text(sec)]
-    if s.report is None:
-        cmds = sec.get("commands") or []
-        return out + ["**Not run yet.** " + ("It is made by:" if cmds else ""), "", *commands(cmds)]
-    rep, note = s.report, f"[^{sec['id']}]"
-    out += commands(sec.get("commands"), page, sec["id"])
-    if rep.summary.empty:
-        return out + [f"**Not run yet:** {len(rep.runs)} job director{'y' if len(rep.runs) == 1 else 'ies'}, "
-                      "none has evaluated a policy so far.", ""]
-    invalid = sec.get("invalid_perturbed")
-    captions = {"III": "Suite success (`{suite}`), mean [95 % CI] over seeds",
-                "perturbation": "Suite success by perturbation (`{suite}`)"}
-    for kind in sec.get("tables") or ["III"]:
-        if kind == "I":       # per task: too wide to read on the page, a CSV to open
-            out += [f"Per task and suite, mean and 95 % CI over seeds{note}: "
-                    f"[table_I.csv]({page.rel(rep.files['table_I'])}).", ""]
-            note = ""
-            continue
-        for t in rep.tables(kind) if not (invalid and kind == "perturbation") else []:
-            body, dropped = page.unrepeated(t, sec["title"])
-            out += [captions[kind].format(suite=t.suite) + note + ":", ""]
-            note = ""
-            out += [markdown(t.header, body, t.right)] if body else []
-            if dropped:
-                where = dict.fromkeys(s for _r, s in dropped)
-                out += ["Not repeated here, as in " + ", ".join(page.ref(page.ids.get(w, w), w) for w in where)
-                        + ": the rows "
-                        + ", ".join(f"`{r}`" for r, _s in dropped) + ".", ""]
-    if invalid:
-        out += [f"**Perturbed numbers not shown:** {invalid}", ""]
-    for key, caption in (("plot", "success vs training step"), ("plot_perturbed", "perturbed, pooled")):
-        if key in rep.files and not (invalid and key == "plot_perturbed"):
-            out += [f"![{caption}]({page.rel(rep.files[key])})", ""]
-    comps = s.comparisons
+    comps, invalid = s.comparisons, s.spec["invalid_perturbed"]
     if comps is not None and invalid:
         comps = comps[comps["perturbation"] == NO_PERTURBATION]
-    out += render_comparisons(comps, page.margin, page.rel(rep.out / "comparisons.csv"))
-    if s.beyond:
-        out += ["Beyond the design (exploratory, not in these verdicts): " + ", ".join(s.beyond) + ".", ""]
-    if "outcomes" in rep.files and sec.get("outcomes") == "csv":
-        out += [f"How the episodes end: [outcomes.csv]({page.rel(rep.files['outcomes'])}).", ""]
-    if sec.get("outcomes") is True:
-        for suite, (header, body, right) in rep.outcome_tables():
-            out += [f"How the episodes end (`{suite}`, unperturbed, seeds pooled), % of each method's episodes:", "",
-                    markdown(header, body, right)]
-    n = len(rep.issues)
-    foot = (f"[^{sec['id']}]: {len(rep.runs)} runs, {sum(r.state == 'done' for r in rep.runs)} finished "
-            f"([report]({page.rel(rep.files['report'])})). {times_line(s.times)} Missing or unfinished: {n}"
-            + (" (in the report)." if n else "."))
-    return out + [foot, ""]
+    ctx = {}
+    if comps is not None and not comps.empty:
+        v = comps["verdict"]
+        ctx = {"verdicts": {"higher": (v == HIGHER).sum(), "lower": (v == LOWER).sum(),
+                            "unresolved": (~v.isin([HIGHER, LOWER])).sum()},
+               "csv": page.rel(s.report.out / "comparisons.csv"),
+               "comparison_rows": comparison_rows(comps, page.margin)}
+    return lines("report_section.md.j2", sec=s.spec, s=s, page=page, comps=comps, times_line=times_line, **ctx)
 
 
 def comparisons_csv(comps: pd.DataFrame, path: Path) -> None:
@@ -287,25 +252,12 @@ def comparisons_csv(comps: pd.DataFrame, path: Path) -> None:
     comps.to_csv(path, index=False, lineterminator="\r\n")
 
 
-def render_comparisons(comps: pd.DataFrame | None, margin: float | None = None, csv: str | None = None) -> list[str]:
+def comparison_rows(comps: pd.DataFrame, margin: float | None) -> list[list[str]]:
     """The suite cells' comparisons (every cell: the CSV)."""
-    if comps is None:
-        return []
-    if comps.empty:
-        return ["**Comparisons:** none yet (a method and its baseline must both have evaluated a cell).", ""]
-    v = comps["verdict"]
-    out = [f"**Comparisons** on the design's runs ({len(comps)} cells: {(v == HIGHER).sum()} higher, "
-           f"{(v == LOWER).sum()} lower, {(~v.isin([HIGHER, LOWER])).sum()} not resolved"
-           + (f"; all in [comparisons.csv]({csv})" if csv else "") + "), suite cells:", ""]
-    suite = comps[comps["task"] == SUITE_ROW]
-    header = ["method − baseline", "cell", "Δ", "whole-seed CI", "Welch t-CI", "paired by init state", "verdict"]
-    out += [markdown(header,
-                     [[short_pair(r.method, r.baseline), cell_name(r.perturbation, r.task, r.step), points(r.delta),
-                       interval(r.low, r.high), interval(r.t_low, r.t_high), paired_text(r.paired),
-                       f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER) else
-                       ruled_out(r.verdict, r.low, r.high, margin)] for r in suite.itertuples()],
-                     [False, False, True, False, False, False, False])]
-    return out
+    return [[short_pair(r.method, r.baseline), cell_name(r.perturbation, r.task, r.step), points(r.delta),
+             interval(r.low, r.high), interval(r.t_low, r.t_high), paired_text(r.paired),
+             f"**{r.verdict}**" if r.verdict in (HIGHER, LOWER) else ruled_out(r.verdict, r.low, r.high, margin)]
+            for r in comps[comps["task"] == SUITE_ROW].itertuples()]
 
 
 def short_pair(method: str, base: str) -> str:
@@ -321,24 +273,16 @@ def paired_text(p) -> str:
 
 # -- run sections --------------------------------------------------------------------------------------
 def render_run(sec: dict, page: Page) -> list[str]:
-    out = [f"## {sec['title']}", "", *text(sec), *commands(sec.get("commands"), page, sec["id"])]
     d = page.root / sec["dir"]
-    mpath = d / "metrics.json"
-    if not mpath.is_file():
-        return out + [f"**Not run yet** (no `{page.rel(mpath)}`).", ""]
-    try:
-        stages = json.loads(mpath.read_text())["stages"]
-    except (json.JSONDecodeError, KeyError) as e:
-        raise ReportError(f"{mpath}: not a pipeline metrics.json ({e})") from None
-    body = [[name, "cache hit" if st.get("hit") else "computed", f"{float(st.get('seconds') or 0.0):.0f}"]
-            for name, st in stages.items()]
-    total = sum(float(st.get("seconds") or 0.0) for st in stages.values())
-    out += [f"Stages, from [{mpath.name}]({page.rel(mpath)}):", "",
-            markdown(["stage", "status", "seconds"], [*body, ["**sum**", "", f"**{total:.0f}**"]],
-                     [False, False, True])]
-    tables = sorted((p for p in d.glob("results_*.md") if p.stem.split("_")[1].isdigit()),
-                    key=lambda p: int(p.stem.split("_")[1]))
-    if tables:   # every evaluated budget: the run's learning curve (the README quotes it)
-        out += ["Its evaluations (per task): " + ", ".join(f"[{t.stem.split('_')[1]} steps]({page.rel(t)})"
-                                                          for t in tables) + ".", ""]
-    return out
+    mpath, stages = d / "metrics.json", None
+    if mpath.is_file():
+        try:
+            st = json.loads(mpath.read_text())["stages"]
+        except (json.JSONDecodeError, KeyError) as e:
+            raise ReportError(f"{mpath}: not a pipeline metrics.json ({e})") from None
+        secs = {name: float(x.get("seconds") or 0.0) for name, x in st.items()}
+        stages = [[name, "cache hit" if x.get("hit") else "computed", f"{secs[name]:.0f}"] for name, x in st.items()]
+        stages.append(["**sum**", "", f"**{sum(secs.values()):.0f}**"])
+    evals = sorted((int(p.stem.split("_")[1]), page.rel(p)) for p in d.glob("results_*.md")
+                   if p.stem.split("_")[1].isdigit())
+    return lines("run_section.md.j2", sec=sec, page=page, metrics=page.rel(mpath), stages=stages, evaluations=evals)
