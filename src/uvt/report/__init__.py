@@ -1,10 +1,6 @@
-"""Sweep/run report: ``python -m uvt.report <multirun or run dirs...> [--out DIR]``.
-
-Reads what ``train.py`` leaves in each run directory (``.hydra/config.yaml``, ``metrics.json``, the
-optional ``status.json``, ``eval/results_<step>.csv``) and writes ``<out>/report.md`` (tables laid out
-like the paper's Tables I and III, the missing/unfinished list), tidy and aggregated CSVs and
-``success_vs_step.png``. The results page is ``uvt.report.results``; docs/report.md.
-"""
+"""Sweep/run report: ``python -m uvt.report <run or sweep dirs...> [--out DIR]`` writes report.md (the paper's
+Table I / III layouts, the missing and unfinished runs), CSVs and plots; the results page is
+``uvt.report.results`` (docs/report.md)."""
 
 from uvt.report.build import Report, collect
 from uvt.report.discover import discover, sweep_grid

@@ -15,6 +15,7 @@ from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 from uvt.report.discover import discover, missing_grid_points
 from uvt.report.methods import CORE, assign_methods, method_sort_key
 from uvt.report.outcomes import outcome_table, outcomes
+from uvt.report.render import table
 from uvt.report.runs import DEFAULT_IGNORE, Issue, ReportError, Run, load_run
 from uvt.report.table import PERTURBED_ALL, run_rows, summarize
 
@@ -38,7 +39,7 @@ class Table:
 
     @property
     def markdown(self) -> str:
-        return L.markdown(self.header, self.body, self.right)
+        return table(self.header, self.body, self.right)
 
 
 @dataclass

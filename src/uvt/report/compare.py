@@ -1,11 +1,6 @@
-"""Method against baseline, cell by cell: the difference with its whole-seed interval, Welch's interval,
-the paired difference by (task, init state) where both sides ran the same init states, and the verdict
-(``uvt.report.stats``).
-
-Each method whose label matches an ``against`` entry is paired with the baseline method that matches
-``baseline`` and agrees with it on the ``within`` label keys (by default the head), in every cell
-(perturbation, suite, task, step) both have.
-"""
+"""Method against baseline, cell by cell: the difference with its whole-seed and Welch intervals, the
+paired difference by (task, init state) where both sides ran the same init states, and the verdict
+(``uvt.report.stats``; docs/report.md, "Comparisons")."""
 
 from __future__ import annotations
 

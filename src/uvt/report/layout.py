@@ -1,5 +1,5 @@
 """The paper's table layouts (Table III: suite success per budget; Table I: per task and suite; success by
-perturbation) from the summary over seeds, as Markdown (rendered by tabulate through pandas) and as wide CSV."""
+perturbation) from the summary over seeds: the cells of their Markdown tables and their wide CSV."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ import pandas as pd
 
 from uvt.eval.metrics import SUITE_ROW
 from uvt.report.methods import CORE, seed_key
-from uvt.report.render import table as markdown  # noqa: F401  (the one table helper)
 from uvt.report.runs import NO_LAM
 from uvt.report.table import CI_WILSON
 
@@ -70,7 +69,7 @@ def column_name(p, t, s, n_tasks: int, names: dict[str, str] | None = None) -> s
 
 def table_markdown(rows: list[tuple], labels: dict, extras: list[str], columns: Sequence[tuple],
                    label_cols: Sequence[str] = CORE) -> tuple[list[str], list[list[str]], list[bool]]:
-    """(header, body, right-aligned) of a paper-layout table, for :func:`markdown`."""
+    """(header, body, right-aligned) of a paper-layout table, for :func:`uvt.report.render.table`."""
     n_tasks = len({t for _p, t, _s in columns})
     names = short_names([t for _p, t, _s in columns if t != SUITE_ROW])   # the CSV keeps the full names
     header = [HEADERS.get(k, k) for k in label_cols] + list(extras) + ["seeds"] + \

@@ -34,10 +34,8 @@ def outcome_table(df: pd.DataFrame, suite: str) -> tuple[list[str], list[list[st
     d = df[df["suite"] == suite]
     seen = set(d["reason"])
     reasons = [r for r in REASONS if r in seen] + sorted(seen - set(REASONS))
-    body = []
-    for (m, step), g in d.groupby(["method", "step"], sort=False):
-        share = dict(zip(g["reason"], g["share"]))
-        body.append([m, str(step), str(g["seeds"].iloc[0]), str(g["episodes"].iloc[0]),
-                     *(f"{100 * share[r]:.1f}" if r in share else "0.0" for r in reasons)])
+    wide = d.pivot_table(index=["method", "step", "seeds", "episodes"], columns="reason", values="share",
+                         aggfunc="first", fill_value=0.0, sort=False)[reasons]
+    body = [[*map(str, key), *(f"{100 * v:.1f}" for v in row)] for key, row in zip(wide.index, wide.to_numpy())]
     return (["method", "step", "seeds", "episodes", *(f"{r} %" for r in reasons)], body,
             [False, True, True, True, *([True] * len(reasons))])

@@ -1,16 +1,6 @@
 """Power before compute: how many seeds and evaluation episodes a comparison needs, from the spread that
 kept runs already measured (the model and its estimators: docs/report.md, "Power before compute").
 
-A seed is one policy on every task, so its quality is shared by its tasks: sigma2_seed is the variance of
-the seeds' suite rates (pooled over the conditions, each one's own mean removed) less their episode
-noise, and sigma2_episode = sum w_t sw_t the variance of one episode's score (sw_t per task, unbiased;
-w_t the task shares). With k seeds of m episodes (n a task) a side the difference of the means varies
-with Vt = 2 (sigma2_seed + sigma2_episode / m) / k; the verdict's interval (a whole-seed bootstrap
-expanded by k / (k - 1) and redrawing episodes) has Vb = 2 (sigma2_seed + sigma2_episode / m + k / (k - 1)
-(n - 1) / n sigma2_episode / m) / k, half-width h = t(df) sqrt(Vb) with df = 2 (k - 1), and the power to
-call a true difference d higher is P(T_df < (d - h) / sqrt(Vt)).
-
-    from uvt.report.power import measure, design, cheapest
     cheapest(design(measure(["docs/results/runs/sweeps/target_ablation"], budget="early"), difference=0.15))
 """
 

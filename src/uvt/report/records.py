@@ -1,12 +1,7 @@
-"""Kept records of runs: the small files a report reads (``KEPT``), copied from ``outputs/`` (not committed)
-to the same path below the records dir, with absolute paths made relative to the repository they were made in,
-so the page survives a new machine (docs/report.md, "Records").
-
-    python -m uvt.report.records keep [DIRS...]      # outputs/ -> records (default: every outputs/sweeps/*)
-    python -m uvt.report.records restore [DIRS...]   # records -> outputs/, on a fresh machine
-
-Records of runs whose directories are gone: scripts/records_from_report.py.
-"""
+"""Kept records of runs: the small files a report reads (``KEPT``), copied from ``outputs/`` to the same path
+below the records dir with paths made relative to the repository, so the page survives a new machine
+(docs/report.md, "Records"): ``python -m uvt.report.records keep|restore [DIRS...]``. Records of runs whose
+directories are gone: scripts/records_from_report.py."""
 
 from __future__ import annotations
 

@@ -23,10 +23,16 @@ def table(header: Sequence[str], body: Sequence[Sequence], right: Sequence[bool]
     return "\n".join("| " + " | ".join(map(str, row)) + " |" for row in [list(df.columns), rule, *df.values]) + "\n"
 
 
+def hms(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    return f"{h} h {m:02d} min" if h else f"{m} min {s:02d} s"
+
+
 # StrictUndefined: a value the code forgot to pass fails loudly instead of leaving a blank on the page
 ENV = jinja2.Environment(loader=jinja2.PackageLoader("uvt.report", "templates"), trim_blocks=True,
                          lstrip_blocks=True, keep_trailing_newline=True, undefined=jinja2.StrictUndefined)
-ENV.globals["table"] = table
+ENV.globals.update(table=table, hms=hms)
 ENV.filters["code"] = lambda xs: [f"`{x}`" for x in xs]
 ENV.filters["pct"] = lambda x, d=1: f"{100 * x:.{d}f}"
 

@@ -1,8 +1,5 @@
-"""Find the runs under the given directories and read what each one left behind.
-
-A run directory holds ``.hydra/config.yaml``, ``metrics.json`` or ``status.json``; its evaluations are
-``eval/results_<step>.csv`` (``uvt.eval.metrics.EvalResults.write``). Every value comes from those files.
-"""
+"""Read what each run directory left behind (``.hydra/config.yaml``, ``metrics.json``, ``status.json``,
+``eval/results_<step>.csv``) and why a run is missing, unfinished or incomplete."""
 
 from __future__ import annotations
 

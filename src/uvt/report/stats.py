@@ -1,15 +1,7 @@
 """Intervals for one method (Student-t over seeds; one seed: the run's Wilson interval) and for the
-difference of two, with the verdict it gives (the rule, and why: docs/report.md, "The verdict").
-
-One seed is one policy trained on every task of its suite, so a seed is the unit: each bootstrap draw
-takes one set of seed indices for all the tasks of a side (whole seeds), then redraws each drawn seed's
-episodes within every task. Few seeds make a percentile interval too narrow, so its spread is widened
-to the small-sample t quantile (Welch's df) and by sqrt(n / (n - 1)) per side (Hesterberg's expanded
-percentile interval, "What teachers should know about the bootstrap", 2015). Beside it: Welch's
-t-interval over the seeds' suite means. higher / lower: the whole-seed interval excludes 0 with at least
-``MIN_SEEDS`` seeds a side; otherwise "not resolved (n vs m seeds)". Run-level measures (a policy's jerk)
-use an exact permutation test over runs. Draws are seeded by the cell's name: the page is reproducible.
-"""
+difference of two with its verdict: a whole-seed bootstrap (a seed is one policy on every task), widened
+for few seeds (Hesterberg's expanded percentile interval), beside Welch's t-interval; run-level measures by
+an exact permutation test. Draws are seeded by the cell's name. The rule and why: docs/report.md."""
 
 from __future__ import annotations
 

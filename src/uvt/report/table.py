@@ -1,10 +1,6 @@
-"""The numbers of a report as tables: one row per run x step x perturbation x suite x task (``rows``), the
-same aggregated over seeds (``summarize``), and the per-seed counts of a cell that comparisons resample.
-
-Per run: success = (#full + 0.5 #half) / #trials with the run's Wilson interval; ``(all perturbed)`` pools
-a task's perturbed episodes. Over seeds: the mean and the Student-t 95 % interval, clipped to [0, 1];
-one seed: the run's Wilson interval (``ci = wilson_1_seed``).
-"""
+"""The numbers of a report as tables: one row per run x step x perturbation x suite x task (``run_rows``),
+the same over seeds (``summarize``: mean and Student-t 95 % interval, one seed: the run's Wilson interval),
+and the per-seed counts of a cell that comparisons resample."""
 
 from __future__ import annotations
 

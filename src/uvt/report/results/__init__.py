@@ -1,8 +1,4 @@
-"""The results page (docs/results.md) from its spec (docs/results.yaml): ``python -m uvt.report.results``.
-
-``spec``: the spec, checked up front; ``sections``: report and run sections; ``analysis``: the t-SNE and
-smoothness section; ``claims``: the claims table; ``times``: wall and machine time; ``page``: the page.
-"""
+"""The results page (docs/results.md) from its spec (docs/results.yaml): ``python -m uvt.report.results``."""
 
 from uvt.report.results.page import build_results, main
 from uvt.report.results.spec import load_spec

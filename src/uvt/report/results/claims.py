@@ -1,12 +1,5 @@
-"""The claims table that opens the page: per claim of the paper (``claims:`` in the spec), the paper's number
-(quoted in the spec, with its source), ours with its interval, the verdict, seeds x episodes and the section.
-
-A ``report`` claim names its section, ``method`` and ``baseline`` (label filters, each matching one method
-there), and its cell: ``budget`` (early = the first evaluated step, late = the last, or a step), ``task``
-(default the suite), ``perturbation`` (default none), ``suite`` (where the section has several). An
-``analysis`` claim names ``measure: clustering`` (u_t vs a_t, ``label`` default task) or ``smoothness``
-(the jerk of ``method`` vs ``baseline`` groups, default the section's smoothness_compare).
-"""
+"""The claims table that opens the page: per claim of the paper (``claims:`` in the spec, ``spec.Claim``) the
+paper's number, ours with its interval, the verdict, seeds x episodes and the section (docs/report.md)."""
 
 from __future__ import annotations
 

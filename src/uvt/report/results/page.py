@@ -1,8 +1,5 @@
-"""The results page: ``python -m uvt.report.results [--spec docs/results.yaml] [--out docs/results.md]``.
-
-The spec lists the page's sections in order (prose and the directories to read; every number comes from
-run files), the claims table that opens the page and the power calculation (docs/report.md).
-"""
+"""The results page: ``python -m uvt.report.results [--spec docs/results.yaml] [--out docs/results.md]``
+(docs/report.md, "The results page")."""
 
 from __future__ import annotations
 

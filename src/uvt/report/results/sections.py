@@ -42,8 +42,7 @@ SHORT_COMMANDS = 240       # characters of commands shown on the page; longer on
 
 
 def commands(cmds: Sequence[str] | None, page: Page | None = None, sec_id: str | None = None) -> str:
-    """The commands that make a section's runs, each line ending in a newline: inline, or (long, with
-    ``page``) in ``<id>/commands.sh``."""
+    """The commands that make a section's runs: inline, or (long, with ``page``) in ``<id>/commands.sh``."""
     if not cmds:
         return ""
     if page is None or sum(map(len, cmds)) <= SHORT_COMMANDS:
@@ -112,9 +111,6 @@ class Page:
     def rel(self, p: Path) -> str:
         return os.path.relpath(Path(p).resolve(), self.path.parent.resolve()).replace(os.sep, "/")
 
-    def link(self, title: str) -> str:
-        return f"[{title}](#{anchor(title)})"
-
     def ref(self, key: str, title: str) -> str:
         """A short reference-style link ``[key]`` to a section (``definitions`` lists its target)."""
         self.refs[key] = anchor(title)
@@ -160,12 +156,11 @@ class ReportSection:
 
 
 def design_rows(rep: Report, design: Mapping | None) -> tuple[pd.DataFrame, list[str]]:
-    """The rows of the runs the declared ``design`` names (its seeds, budgets and episodes per task), and
-    the runs left out as beyond it. No design: every row, nothing left out."""
+    """The rows of the runs the declared ``design`` names (all without one), and the runs left beyond it."""
     rows = rep.rows
     if not design:
         return rows, []
-    seeds, budgets, ept = design["seeds"], design.get("budgets"), design.get("episodes_per_task")
+    seeds, budgets, ept = design["seeds"], design["budgets"], design["episodes_per_task"]
     unperturbed = rows[(rows["perturbation"] == NO_PERTURBATION) & (rows["task"] != SUITE_ROW)]
     other_trials = {r.path for r, n in zip(unperturbed["run"], unperturbed["n_trials"]) if ept and n != ept}
     keep = rows["seed"].isin(seeds) & rows["run"].map(lambda r: r.path not in other_trials)
@@ -184,11 +179,11 @@ def has_runs(d: Path) -> bool:
 
 
 def kept_dirs(sec: dict, root: Path, records: Mapping | None) -> list[Path]:
-    """The dirs a report section reads: its runs kept as records first (``records.dir``), so the page can be
-    made again when outputs/ is gone; without records, the dirs as given."""
+    """The dirs a report section reads: its runs kept as records first (``records.dir``), so that the page
+    can be made again when outputs/ is gone."""
     if not records:
         return [root / d for d in sec["dirs"]]
-    outputs, rec_root, out = root / records.get("outputs", "outputs"), root / records["dir"], []
+    outputs, rec_root, out = root / records["outputs"], root / records["dir"], []
     for d in sec["dirs"]:
         live = root / d
         try:
@@ -210,16 +205,12 @@ def report_section(sec: dict, dirs: list[Path], page: Page, others: list, progre
     out = page.files / sec["id"]
     command = "python -m uvt.report " + " ".join(os.path.relpath(d, page.root) for d in present) + \
         f" --out {os.path.relpath(out, page.root)}"
-    rep = build_report(present, out, ignore=tuple(sec.get("ignore", [])), command=command, progress=progress,
+    rep = build_report(present, out, ignore=tuple(sec["ignore"]), command=command, progress=progress,
                        root=page.root)
-    rows, beyond = design_rows(rep, sec.get("design"))
-    summary = summarize(rows, rep.extras, rep.methods)
-    spec, comps = sec.get("compare"), None
-    if spec and not summary.empty:
-        comps = compare(summary, rows, rep.labels, spec.get("baseline") or {}, spec.get("against") or [],
-                        within=tuple(spec.get("within", ["head"])), tasks=spec.get("tasks"),
-                        perturbations=spec.get("perturbations"))
-    if comps is not None:
+    rows, beyond = design_rows(rep, sec["design"])
+    summary, comps = summarize(rows, rep.extras, rep.methods), None
+    if sec["compare"] and not summary.empty:
+        comps = compare(summary, rows, rep.labels, **sec["compare"])
         comparisons_csv(comps.copy(), out / "comparisons.csv")
     return ReportSection(sec, rep, comps, job_times(rep.runs, others), rows, summary, beyond)
 

@@ -8,12 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from uvt.core.machine import describe
-
-
-def hms(seconds: float) -> str:
-    m, s = divmod(int(round(seconds)), 60)
-    h, m = divmod(m, 60)
-    return f"{h} h {m:02d} min" if h else f"{m} min {s:02d} s"
+from uvt.report.render import ENV, hms  # noqa: F401  (hms: the page's)
 
 
 def job_statuses(dirs: Sequence[Path]) -> list[tuple[Path, dict]]:
@@ -99,28 +94,8 @@ def job_times(runs, others: Sequence[tuple[str, str, str, str]] = ()) -> dict:
 
 
 def times_line(t: dict) -> str:
-    restored = (f" {t['restored']} job(s) restored from an earlier generated report (no times): not counted."
-                if t["restored"] else "")
-    if not t["jobs"]:
-        return ("No timed job." if t["restored"] else "No job has finished yet.") + restored
-    ended = f"{t['jobs'] - t['failed']} done" + (f", {t['failed']} failed or stopped" if t["failed"] else "")
-    line = f"Wall time **{hms(t['seconds'])}** over the jobs that ended ({ended})"
-    if t["partly_timed"]:
-        line += f"; {t['partly_timed']} resumed a killed attempt whose time was not recorded (counted: the last one)"
-    if t["side_by_side"]:
-        line += f", {t['side_by_side']} beside another job"
-    line += "." + (" On " + "; ".join(f"{k} — {v} job(s)" for k, v in t["machines"].items()) + "."
-                   if t["machines"] else "")
-    if t.get("resumed"):
-        line += " Resumed from a checkpoint: " + "; ".join(
-            f"{name} ({', '.join(f'{stage} from step {step}' for stage, step in stages)})"
-            for name, stages in t["resumed"]) + "."
-    return line + restored
+    return ENV.get_template("times.md.j2").module.times_line(t).strip()
 
 
 def machine_time_line(t: dict, restored: int) -> str:
-    if not t["jobs"]:
-        return "No timed job yet."
-    return (f"Compute: the {t['jobs']} timed jobs on this page ran **{hms(t['machine'])}** of machine time (the "
-            f"union of their spans per host, {t['hosts']} host(s)), {hms(t['summed'])} summed over the jobs."
-            + (f" {restored} restored record(s) without times not counted." if restored else ""))
+    return ENV.get_template("times.md.j2").module.machine_time_line(t, restored).strip()
