@@ -353,6 +353,11 @@ UVT_VS_ACTION = {"claim": "c", "paper": "p", "section": "x", "method": {"target"
     ({"sections": [SECTION], "claims": [{**UVT_VS_ACTION, "budget": "soon"}]}, "budget 'soon'"),
     ({"sections": [SECTION], "power": {"section": "x", "difference": 15}}, r"fractions in \(0, 1\)"),
     ({"sections": [SECTION], "power": [{"section": "x", "difference": 0.1}, 0.15]}, r"power\[1\]: expected a mapping"),
+    # the structured spec: an unknown key names the valid ones, a wrong type names the key
+    ({"sections": [{**SECTION, "tabels": ["I"]}]},
+     r"sections\[0\] \(x\): Key 'tabels' not in 'Section'; valid keys: id, kind, title, text"),
+    ({"sections": [SECTION], "claims": [{**UVT_VS_ACTION, "measure": "jerk"}]},
+     r"claims\[0\]: measure: Invalid value 'jerk', valid: clustering, smoothness"),
 ])
 def test_bad_spec_is_a_clear_error(tmp_path, bad, match):
     p = tmp_path / "results.yaml"
