@@ -74,13 +74,13 @@ def _report_claim(c: dict, s: ReportSection, where: str, margin: float | None = 
         side, want = ("method", c["method"]) if m is None else ("baseline", c["baseline"])
         return {"ours": f"not run yet (no run of the section is the {side} {show_filter(want)})"}
     suites = list(rep.layout)
-    suite = c.get("suite") or (suites[0] if len(suites) == 1 else None)
+    suite = c["suite"] or (suites[0] if len(suites) == 1 else None)
     if suite not in rep.layout:
         raise ReportError(f"{where}: name the suite ('suite': one of {suites})")
     rows, summary = s.cells(exploratory)
-    steps, budget = sorted(set(rows["step"])), c.get("budget", "early")
+    steps, budget = sorted(set(rows["step"])), c["budget"]
     step = steps[0] if budget == "early" else steps[-1] if budget == "late" else int(budget)
-    cell = (c.get("perturbation", NO_PERTURBATION), suite, c.get("task", SUITE_ROW), step)
+    cell = (c["perturbation"], suite, c["task"], step)
     summ = summary.set_index(["method", "perturbation", "suite", "task", "step"])["mean"]
     if (m, *cell) not in summ.index or (b, *cell) not in summ.index:
         return {"ours": f"not evaluated yet ({cell_name(cell[0], cell[2], step)})"}
@@ -104,7 +104,7 @@ def _report_claim(c: dict, s: ReportSection, where: str, margin: float | None = 
 
 
 def _clustering_claim(c: dict, s: AnalysisSection) -> dict:
-    rows = [(mu, ma) for _n, lab, mu, ma in s.clustering() if lab == c.get("label", "task")]
+    rows = [(mu, ma) for _n, lab, mu, ma in s.clustering() if lab == c["label"]]
     if not rows:
         return {"ours": "not run yet"}
     diffs = {k: [mu[k] - ma[k] for mu, ma in rows] for k in MEASURES}

@@ -28,7 +28,7 @@ from uvt.report.results.sections import (
     wrap_page,
 )
 from uvt.report.results.spec import load_spec
-from uvt.report.results.times import hms, job_intervals, job_statuses, machine_time, machine_time_line, untimed_done
+from uvt.report.results.times import job_intervals, job_statuses, machine_time, machine_time_line, untimed_done
 from uvt.report.runs import ReportError
 from uvt.report.stats import LEVEL, MIN_SEEDS, N_BOOT
 
@@ -100,7 +100,7 @@ def build_results(spec_path: str | os.PathLike = "docs/results.yaml", out: str |
     head = render("page.md.j2", spec=spec, spec_name=spec_path.name, spec_rel=page.rel(spec_path),
                   now=_dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z"), commit=_git_commit(root),
                   machine=describe(machine_info()), level=LEVEL, n_boot=N_BOOT, min_seeds=MIN_SEEDS,
-                  claims=claims, forest=png and page.rel(png), powers=powers, design_table=design_table, hms=hms,
+                  claims=claims, forest=png and page.rel(png), powers=powers, design_table=design_table,
                   sd=lambda v: f"{100 * v ** 0.5:.1f}",
                   machine_time=machine_time_line(machine_time(others), untimed_done(statuses)))
     page.path.parent.mkdir(parents=True, exist_ok=True)

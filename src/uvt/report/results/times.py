@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from uvt.core.machine import describe
-from uvt.report.render import ENV, hms  # noqa: F401  (hms: the page's)
+from uvt.report.render import ENV
 
 
 def job_statuses(dirs: Sequence[Path]) -> list[tuple[Path, dict]]:
