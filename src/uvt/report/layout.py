@@ -1,5 +1,5 @@
 """The paper's table layouts (Table III: suite success per budget; Table I: per task and suite; success by
-perturbation) from the summary over seeds, as Markdown (rendered by tabulate through pandas) and as wide CSV."""
+perturbation) from the summary over seeds: the cells of their Markdown tables and their wide CSV."""
 
 from __future__ import annotations
 
@@ -14,23 +14,10 @@ from uvt.report.table import CI_WILSON
 
 HEADERS = {"target": "target", "lam": "LAM", "head": "head"}
 WILSON_MARK = "†"
-WIDE = 120            # a table wider than this (characters) is written without column padding
 
 
 def pct(x: float) -> str:
     return f"{100 * x:.1f}"
-
-
-def markdown(header: Sequence[str], body: Sequence[Sequence], right: Sequence[bool] | None = None) -> str:
-    """A pipe table (tabulate); ``right``: which columns are right-aligned (numbers)."""
-    right = right or [False] * len(header)
-    df = pd.DataFrame([[str(c).replace("|", "\\|") for c in row] for row in body], columns=list(header))
-    md = df.to_markdown(index=False, disable_numparse=True, colalign=["right" if r else "left" for r in right])
-    if max(map(len, md.splitlines())) <= WIDE:
-        return md + "\n"
-    # too wide to read raw whatever its padding: unpadded cells (the same table once rendered)
-    rule = ["---:" if r else ":---" for r in right]
-    return "\n".join("| " + " | ".join(map(str, row)) + " |" for row in [list(df.columns), rule, *df.values]) + "\n"
 
 
 def cell_text(c, n_row: int) -> str:
@@ -82,7 +69,7 @@ def column_name(p, t, s, n_tasks: int, names: dict[str, str] | None = None) -> s
 
 def table_markdown(rows: list[tuple], labels: dict, extras: list[str], columns: Sequence[tuple],
                    label_cols: Sequence[str] = CORE) -> tuple[list[str], list[list[str]], list[bool]]:
-    """(header, body, right-aligned) of a paper-layout table, for :func:`markdown`."""
+    """(header, body, right-aligned) of a paper-layout table, for :func:`uvt.report.render.table`."""
     n_tasks = len({t for _p, t, _s in columns})
     names = short_names([t for _p, t, _s in columns if t != SUITE_ROW])   # the CSV keeps the full names
     header = [HEADERS.get(k, k) for k in label_cols] + list(extras) + ["seeds"] + \

@@ -1,12 +1,5 @@
-"""The claims table that opens the page: per claim of the paper (``claims:`` in the spec), the paper's number
-(quoted in the spec, with its source), ours with its interval, the verdict, seeds x episodes and the section.
-
-A ``report`` claim names its section, ``method`` and ``baseline`` (label filters, each matching one method
-there), and its cell: ``budget`` (early = the first evaluated step, late = the last, or a step), ``task``
-(default the suite), ``perturbation`` (default none), ``suite`` (where the section has several). An
-``analysis`` claim names ``measure: clustering`` (u_t vs a_t, ``label`` default task) or ``smoothness``
-(the jerk of ``method`` vs ``baseline`` groups, default the section's smoothness_compare).
-"""
+"""The claims table that opens the page: per claim of the paper (``claims:`` in the spec, ``spec.Claim``) the
+paper's number, ours with its interval, the verdict, seeds x episodes and the section (docs/report.md)."""
 
 from __future__ import annotations
 
@@ -16,7 +9,7 @@ import numpy as np
 
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
 from uvt.report.compare import cell_difference, match_methods
-from uvt.report.layout import markdown
+from uvt.report.render import render
 from uvt.report.results.analysis import MEASURES, AnalysisSection, smooth_verdict
 from uvt.report.results.sections import Page, ReportSection, cell_name, interval, points
 from uvt.report.runs import ReportError
@@ -25,7 +18,6 @@ from uvt.report.stats import HIGHER, LOWER, UNRESOLVED, ruled_out, run_test
 HEADER = ["claim", "paper", "ours: Δ [whole-seed CI]", "Welch t-CI", "verdict", "baseline: regime", "cell",
           "seeds × episodes", "§"]
 FLOOR, CEILING = 0.10, 0.90          # the baseline's success below / above which a difference means less
-FLOOR_ANSWERS = "lifts the policy off the floor sooner"
 FLOOR_SHORT = "off floor sooner?"        # what a floor row answers, in its cell
 
 
@@ -82,13 +74,13 @@ def _report_claim(c: dict, s: ReportSection, where: str, margin: float | None = 
         side, want = ("method", c["method"]) if m is None else ("baseline", c["baseline"])
         return {"ours": f"not run yet (no run of the section is the {side} {show_filter(want)})"}
     suites = list(rep.layout)
-    suite = c.get("suite") or (suites[0] if len(suites) == 1 else None)
+    suite = c["suite"] or (suites[0] if len(suites) == 1 else None)
     if suite not in rep.layout:
         raise ReportError(f"{where}: name the suite ('suite': one of {suites})")
     rows, summary = s.cells(exploratory)
-    steps, budget = sorted(set(rows["step"])), c.get("budget", "early")
+    steps, budget = sorted(set(rows["step"])), c["budget"]
     step = steps[0] if budget == "early" else steps[-1] if budget == "late" else int(budget)
-    cell = (c.get("perturbation", NO_PERTURBATION), suite, c.get("task", SUITE_ROW), step)
+    cell = (c["perturbation"], suite, c["task"], step)
     summ = summary.set_index(["method", "perturbation", "suite", "task", "step"])["mean"]
     if (m, *cell) not in summ.index or (b, *cell) not in summ.index:
         return {"ours": f"not evaluated yet ({cell_name(cell[0], cell[2], step)})"}
@@ -112,7 +104,7 @@ def _report_claim(c: dict, s: ReportSection, where: str, margin: float | None = 
 
 
 def _clustering_claim(c: dict, s: AnalysisSection) -> dict:
-    rows = [(mu, ma) for _n, lab, mu, ma in s.clustering() if lab == c.get("label", "task")]
+    rows = [(mu, ma) for _n, lab, mu, ma in s.clustering() if lab == c["label"]]
     if not rows:
         return {"ours": "not run yet"}
     diffs = {k: [mu[k] - ma[k] for mu, ma in rows] for k in MEASURES}
@@ -164,18 +156,5 @@ def claims_table(claims: list[dict], sections: dict, titles: dict, page: Page, s
         if ours.get("diff") is not None:
             page.forest.append((f"{c['claim']} [{c['section']}]", ours["diff"], ours["regime_name"],
                                 paper_delta(c["paper"])))
-    out = [markdown(HEADER, body)]
-    notes = [f"* Floor: baseline < {100 * FLOOR:.0f} % (ceiling > {100 * CEILING:.0f} %); such a row asks whether the "
-             f"method {FLOOR_ANSWERS}, not the paper's gain from the band. `(late)`: the baseline stopped rising."]
-    for (ev, trained), secs in subsets.items():
-        notes.append(f"* {', '.join(page.ref(x, titles[x]) for x in dict.fromkeys(secs))}: the suite cell pools "
-                     f"{len(ev)} of the {len(trained)} trained tasks ({', '.join(ev)})"
-                     + (f", {page.tasks_note}." if page.tasks_note else "."))
-    out += [*notes, ""]
-    if explore:
-        out += ["**Exploratory** (every run, the seeds beyond each section's declared design included: "
-                + "; ".join(f"{page.ref(k, titles[k])}: {', '.join(v)}" for k, v in beyond.items())
-                + "). Seeds added after a look at the results bias these rows; the verdicts above use the "
-                "design's runs only:", "",
-                markdown([h for h in HEADER if h != "paper"], explore)]
-    return out
+    return render("claims.md.j2", header=HEADER, body=body, explore=explore, subsets=subsets, beyond=beyond,
+                  page=page, floor=FLOOR, ceiling=CEILING, ref=lambda x: page.ref(x, titles[x])).split("\n")
