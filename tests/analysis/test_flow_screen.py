@@ -34,9 +34,9 @@ def test_the_table_has_a_row_per_variant_with_offline_means_and_each_seeds_succe
     std = table.set_index("variant").loc["uvt_flow_std"]
     assert std["seeds"] == "0, 1"
     assert std["val L1"] == pytest.approx(0.3) and std["sampled L1"] == pytest.approx(0.15)
-    assert std["success @ 2000"] == "25 / 35" and std["success @ 4000"] == "50 / 40"
+    assert std["success @ 2000"] == "25.0 / 35.0" and std["success @ 4000"] == "50.0 / 40.0"
     act = table.set_index("variant").loc["action"]
-    assert act["success @ 4000"] == "40 / 30"
+    assert act["success @ 4000"] == "40.0 / 30.0"
     assert act.isna()["true target L1"]       # the action flow head has no u to decode
     out = capsys.readouterr().out
     assert "| action" in out and "—" in out   # markdown, with the missing cell marked

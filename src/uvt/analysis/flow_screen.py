@@ -71,7 +71,7 @@ def screen_table(rows: list[dict]) -> pd.DataFrame:
     for variant, g in df.sort_values("seed").groupby("variant", sort=False):
         rec = {"variant": variant, "seeds": ", ".join(str(s) for s in g["seed"])}
         rec.update({c: g[c].mean() for c in offline})     # NaN where no seed has it (action: no true-u)
-        rec.update({c: " / ".join(f"{100 * v:.0f}" for v in g[c] if pd.notna(v)) for c in success})
+        rec.update({c: " / ".join(f"{100 * v:.1f}" for v in g[c] if pd.notna(v)) for c in success})
         out.append(rec)
     table = pd.DataFrame(out)
     order = {v: i for i, v in enumerate(FIRST)}
