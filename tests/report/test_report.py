@@ -326,7 +326,7 @@ def test_a_job_dir_with_only_hydra_config_is_listed_as_never_started(tmp_path):
 
 
 def test_table_headers_drop_the_words_every_task_name_shares():
-    from uvt.report.layout import short_names
+    from uvt.report.build import short_names
 
     libero = ["pick_up_the_black_bowl_on_the_stove_and_place_it_on_the_plate",
               "pick_up_the_black_bowl_next_to_the_ramekin_and_place_it_on_the_plate"]

@@ -2,10 +2,9 @@
 Table I / III layouts, the missing and unfinished runs), CSVs and plots; the results page is
 ``uvt.report.results`` (docs/report.md)."""
 
-from uvt.report.build import Report, collect
+from uvt.report.build import Report, build_report, collect
 from uvt.report.discover import discover, sweep_grid
 from uvt.report.methods import assign_methods
-from uvt.report.output import build_report
 from uvt.report.runs import ReportError, Run, load_run
 from uvt.report.stats import student_t_interval
 from uvt.report.table import summarize

@@ -4,7 +4,7 @@ import argparse
 import shlex
 import sys
 
-from uvt.report.output import build_report
+from uvt.report.build import build_report
 from uvt.report.runs import DEFAULT_IGNORE, ReportError
 
 

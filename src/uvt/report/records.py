@@ -10,6 +10,7 @@ import json
 import os
 import shutil
 import sys
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -162,12 +163,10 @@ def restore(src: Path, dst: Path) -> list[Kept]:
 
 # -- CLI -------------------------------------------------------------------------------------------
 def print_kept(results: list[Kept]) -> None:
-    counts: dict[str, int] = {}
     for k in results:
-        counts[k.action] = counts.get(k.action, 0) + 1
         if k.action != "unchanged":
             print(f"{k.action:<9} {k.dst}" + (f"  ({k.why})" if k.why else ""))
-    print(", ".join(f"{n} {a}" for a, n in counts.items()) or "nothing to do")
+    print(", ".join(f"{n} {a}" for a, n in Counter(k.action for k in results).items()) or "nothing to do")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,6 +1,6 @@
 """The numbers of a report as tables: one row per run x step x perturbation x suite x task (``run_rows``),
 the same over seeds (``summarize``: mean and Student-t 95 % interval, one seed: the run's Wilson interval),
-and the per-seed counts of a cell that comparisons resample."""
+the per-seed counts of a cell that comparisons resample, and how the episodes end (``outcomes``)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from collections import Counter
 import numpy as np
 import pandas as pd
 
-from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW, wilson_interval
+from uvt.eval.metrics import NO_PERTURBATION, REASONS, SUITE_ROW, wilson_interval
 from uvt.report.methods import CORE, seed_key
 from uvt.report.runs import Issue, Run
 from uvt.report.stats import student_t_interval
@@ -18,6 +18,7 @@ from uvt.report.stats import student_t_interval
 PERTURBED_ALL = "(all perturbed)"
 CI_T, CI_WILSON = "student_t", "wilson_1_seed"
 CELL = ["perturbation", "suite", "task", "step"]
+OUTCOME_COLUMNS = ["method", "suite", "step", "seeds", "episodes", "reason", "count", "share"]
 
 
 def _row(run: Run, step: int, pert: str, suite: str, task: str, n: int, full: int, half: int,
@@ -102,3 +103,31 @@ def counts(cell_rows: pd.DataFrame, keys: list[tuple]) -> np.ndarray:
     for r in cell_rows.itertuples():
         out[seeds.index(r.seed), pos[(r.perturbation, r.task)]] = (r.n_trials, r.full, r.half)
     return out
+
+
+def outcomes(rows: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
+    """How each method's episodes end (success, timeout, dropped_object, ...) pooled over its seeds: one row
+    per method x suite x step x reason seen, from the unperturbed suite rows' ``reasons``."""
+    suite_rows = rows[(rows["task"] == SUITE_ROW) & (rows["perturbation"] == NO_PERTURBATION)
+                      & rows["reasons"].map(bool)]
+    order = {m: i for i, m in enumerate(methods)}
+    out = []
+    for (m, suite, step), g in sorted(suite_rows.groupby(["method", "suite", "step"]),
+                                      key=lambda kv: (kv[0][1], order.get(kv[0][0], len(order)), kv[0][2])):
+        tally = sum((Counter(r) for r in g["reasons"]), Counter())
+        n = sum(tally.values())
+        out += [{"method": m, "suite": suite, "step": step, "seeds": g["seed"].nunique(), "episodes": n,
+                 "reason": k, "count": c, "share": c / n} for k, c in tally.items()]
+    return pd.DataFrame(out, columns=OUTCOME_COLUMNS)
+
+
+def outcome_table(df: pd.DataFrame, suite: str) -> tuple[list[str], list[list[str]], list[bool]]:
+    """Wide: a row per method and step, a column per reason (% of the episodes), REASONS order."""
+    d = df[df["suite"] == suite]
+    seen = set(d["reason"])
+    reasons = [r for r in REASONS if r in seen] + sorted(seen - set(REASONS))
+    wide = d.pivot_table(index=["method", "step", "seeds", "episodes"], columns="reason", values="share",
+                         aggfunc="first", fill_value=0.0, sort=False)[reasons]
+    body = [[*map(str, key), *(f"{100 * v:.1f}" for v in row)] for key, row in zip(wide.index, wide.to_numpy())]
+    return (["method", "step", "seeds", "episodes", *(f"{r} %" for r in reasons)], body,
+            [False, True, True, True, *([True] * len(reasons))])

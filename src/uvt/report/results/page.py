@@ -13,10 +13,10 @@ from pathlib import Path
 import uvt.report.power as P
 from uvt.core.fileio import write_text_atomic
 from uvt.core.machine import describe, machine_info
+from uvt.report.plot import forest_plot
 from uvt.report.render import render, table
 from uvt.report.results.analysis import analysis_section, render_analysis
 from uvt.report.results.claims import claims_table
-from uvt.report.results.forest import forest_plot
 from uvt.report.results.sections import (
     Page,
     ReportSection,

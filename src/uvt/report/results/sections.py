@@ -13,10 +13,9 @@ from pathlib import Path
 import pandas as pd
 
 from uvt.eval.metrics import NO_PERTURBATION, SUITE_ROW
-from uvt.report.build import Report, Table
+from uvt.report.build import Report, Table, build_report
 from uvt.report.compare import compare
 from uvt.report.discover import discover
-from uvt.report.output import build_report
 from uvt.report.records import keep
 from uvt.report.render import render
 from uvt.report.results.times import job_times, times_line

@@ -14,12 +14,11 @@ from uvt.report.render import ENV
 def job_statuses(dirs: Sequence[Path]) -> list[tuple[Path, dict]]:
     """(run dir, status.json) of every job below ``dirs`` (unreadable ones skipped)."""
     out = []
-    for d in dirs:
-        for f in sorted(Path(d).rglob("status.json")) if Path(d).is_dir() else []:
-            try:
-                out.append((f.parent, json.loads(f.read_text())))
-            except (OSError, ValueError):
-                continue
+    for f in (f for d in map(Path, dirs) if d.is_dir() for f in sorted(d.rglob("status.json"))):
+        try:
+            out.append((f.parent, json.loads(f.read_text())))
+        except (OSError, ValueError):
+            continue
     return out
 
 
