@@ -34,6 +34,12 @@ def test_flow_diagnostics_measures_samples_and_time_bins(target):
     for k in ("sample_l1/steps=2/noise=1", "sample_l1/steps=4/noise=0", "flow_loss/t=0.0-0.5",
               "one_step_l1/t=0.5-1.0"):
         assert np.isfinite(out[k]) and out[k] > 0
+    # The decoded error per action dimension averages back to the sample's L1 (every dimension counts
+    # the same entries here), and the per-sample quantiles are ordered.
+    per_dim = out["sample_abs_err_per_action_dim"]
+    assert len(per_dim) == m.target.action_dim
+    assert np.mean(per_dim) == pytest.approx(out["sample_l1/steps=2/noise=1"], rel=1e-5)
+    assert 0 < out["sample_l1_p50"] <= out["sample_l1_p95"]
     if target == "uvt":
         # At initialisation g_a is the MVAE's decoder: both decode the true u identically.
         assert out["true_target_decoded_l1"] == pytest.approx(out["true_target_mvae_decoder_l1"], rel=1e-6)

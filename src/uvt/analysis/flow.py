@@ -4,7 +4,9 @@ For a flow policy (target action or uvt) on validation batches:
 * decoded-action L1 of the ODE sample, for several Euler step counts and initial-noise scales (0 = start
   from the mean of the noise), and of the true target through the policy's decoder (uvt: g_a(u); the
   MVAE's own decoder beside it when given): how far the samples land from the manifold the decoder knows;
-* the sample's error in the head's units, per dimension, relative to the target's spread;
+* the sample's error in the head's units, per dimension, relative to the target's spread; its decoded
+  error per action dimension (the gripper is one) and the median and 95th percentile of the per-sample L1,
+  so that a mean that hides a few large errors shows them;
 * by flow time t (bins): the flow loss and the decoded-action L1 of the one-step estimate
   x_t - t * v_hat, which is what the uvt decode term trains on.
 All in normalised action units (q01/q99 -> [-1, 1]), as the policy's val/action_l1.
@@ -88,7 +90,8 @@ def flow_diagnostics(policy, batches: Sequence[dict], *, steps: Sequence[int] = 
     policy.eval()
     gen = torch.Generator(device=policy.device).manual_seed(seed)
     m = _Means()
-    rel_err = []
+    rel_err, sample_err = [], []
+    dim_err = [0.0, 0.0]      # decoded sample's |error| summed per action dimension, and the entries counted
     for batch in batches:
         batch = {k: v.to(policy.device) if isinstance(v, Tensor) else v for k, v in batch.items()}
         feats = policy.encode(batch["images"], batch["proprio"], batch["instruction"])
@@ -122,6 +125,13 @@ def flow_diagnostics(policy, batches: Sequence[dict], *, steps: Sequence[int] = 
                     m.add("sample_mvae_decoder_l1", l1(mvae_decoder(u_s).view_as(a)), n)
                 if k == steps[0] and s == noise_scales[0] and x_valid.any():
                     rel_err.append((xs - x)[x_valid].flatten(1).abs().cpu())
+                    # where the decoded error lands: per action dimension (the gripper is one) and per sample
+                    we = w.expand_as(a).float()
+                    err = (decode(xs).float() - a).abs() * we
+                    dim_err[0] += err.sum((0, 1)).cpu()
+                    dim_err[1] += we.sum((0, 1)).cpu()
+                    counted = we.sum((1, 2)) > 0
+                    sample_err.append((err.sum((1, 2))[counted] / we.sum((1, 2))[counted]).cpu())
         for lo, hi in zip(t_edges[:-1], t_edges[1:]):
             t = torch.full((a.shape[0],), (lo + hi) / 2, device=a.device)
             eps = torch.randn(x.shape, generator=gen, device=a.device)
@@ -136,6 +146,10 @@ def flow_diagnostics(policy, batches: Sequence[dict], *, steps: Sequence[int] = 
     if rel_err:
         err = torch.cat(rel_err).mean(0).numpy()           # per head-unit dim: mean |x_sample - x|
         out["sample_abs_err_per_dim"] = [float(e) for e in err]
+    if sample_err:
+        per_sample = torch.cat(sample_err).numpy()
+        out["sample_l1_p50"], out["sample_l1_p95"] = (float(np.percentile(per_sample, q)) for q in (50, 95))
+        out["sample_abs_err_per_action_dim"] = [float(e) for e in (dim_err[0] / dim_err[1].clamp_min(1.0))]
     return out
 
 

@@ -26,6 +26,7 @@ DIAGNOSTICS = "flow_diagnostics.json"
 # column -> key of analysis/flow_diagnostics.json (normalised action units, as val/action_l1)
 OFFLINE = {
     "sampled L1": "sample_l1/steps=10/noise=1",
+    "sampled L1, p95": "sample_l1_p95",
     "sampled L1, noise mean": "sample_l1/steps=10/noise=0",
     "true target L1": "true_target_decoded_l1",
     "one-step L1, t<0.2": "one_step_l1/t=0.0-0.2",
