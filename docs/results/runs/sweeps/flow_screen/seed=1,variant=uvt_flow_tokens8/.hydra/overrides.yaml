@@ -1,0 +1,4 @@
+- variant=uvt_flow_tokens8
+- seed=1
+- +sweep=flow_screen
+- num_threads=1
