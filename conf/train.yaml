@@ -18,7 +18,7 @@ defaults:
 run_name: default          # run dir = ${paths.output_dir}/${run_name}; the same name resumes
 seed: 0
 upstream_seed: null        # seed of the LAM and MVAE stages (null: seed); the benchmark fixes it to 0 so policy seeds share them
-run_until: policy          # last stage to run: demos | lam | codes | mvae | targets | policy
+run_until: policy          # last stage to run: demos | lam | codes | mvae | targets | pretrain | policy
 force: []                  # stage names to recompute even when cached
 num_threads: null          # torch CPU threads (null: torch's default, one per core)
 resume: auto               # auto: continue <run dir>/checkpoints/last.ckpt if present | true: require it | false: start over
@@ -33,6 +33,8 @@ policy:
   limit_val_batches: 20
   optim: {}                # overrides of the head's optim block (lr, warmup_steps, ...)
   ema_decay: null          # e.g. 0.999: evaluate and save an EMA of the weights (Lightning's EMAWeightAveraging)
+  init_from: null          # a policy.ckpt to start from (matching tensors); +pretrain=<name> builds one (docs/pretrain.md)
+  augment: null            # image augmentation of training batches, e.g. {shift: 4} or {crop: 0.9} (docs/pretrain.md)
 
 eval:                      # evaluation scenes match the collected data
   env_seed: ${data.seed}

@@ -24,6 +24,9 @@ RESULT_NEUTRAL_KEYS = ("dry_run", "rerun", "force", "resume", "num_threads", "pa
 # directory (a change in its yaml does not count).
 DIRNAME_EXTRA_KEYS = ("run_name", "+experiment", "experiment", "+sweep", "sweep")
 PATHS_KEYS = ("paths.output_dir", "paths.cache_dir", "paths.root_dir")
+# Options added after runs were kept, off while null: a null one is left out of the job config (and of
+# the policy's stage key), so every job and stage keeps the hash it had before the option existed.
+OFF_WHEN_NULL_KEYS = ("policy.init_from", "policy.augment")
 
 
 def hydra_exclude_keys() -> list[str]:
@@ -73,13 +76,25 @@ def digest(payload: Any, length: int = 16) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:length]
 
 
+def drop_null_options(d: dict) -> dict:
+    """``d`` without the OFF_WHEN_NULL_KEYS that are null (in place; returned for chaining)."""
+    for k in OFF_WHEN_NULL_KEYS:
+        *parents, leaf = k.split(".")
+        node = d
+        for p in parents:
+            node = node.get(p) if isinstance(node, dict) else None
+        if isinstance(node, dict) and leaf in node and node[leaf] is None:
+            del node[leaf]
+    return d
+
+
 def job_config(cfg: Any) -> dict:
-    """A job's resolved config without hydra's node and the RESULT_NEUTRAL_KEYS."""
+    """A job's resolved config without hydra's node, the RESULT_NEUTRAL_KEYS and the null OFF_WHEN_NULL_KEYS."""
     plain = to_plain(cfg) if isinstance(cfg, DictConfig) else json.loads(json.dumps(cfg, default=str))
     plain.pop("hydra", None)
     for k in RESULT_NEUTRAL_KEYS:
         drop_key(plain, k)
-    return plain
+    return drop_null_options(plain)
 
 
 def config_hash(cfg: Any) -> str:

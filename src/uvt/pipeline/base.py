@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import json
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,9 +12,12 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from uvt.core.cache import ArtifactCache
+from uvt.core.cache import ArtifactCache, cached_stage
+from uvt.core.config import stage_key
 
-STAGE_ORDER = ("demos", "lam", "codes", "mvae", "targets", "policy")
+# pretrain runs only when the config has a `pretrain` node (+pretrain=<name>); it needs none of the
+# stages before it, and its key enters the policy's.
+STAGE_ORDER = ("demos", "lam", "codes", "mvae", "targets", "pretrain", "policy")
 
 
 @dataclass
@@ -54,3 +59,27 @@ class Stage:
     artifact: str = ""        # the result path inside the output dir ("": the dir itself)
     # A stand-in for building (a user's own demos directory); None when the stage must be built.
     provided: Callable[[Context], StageResult | None] | None = None
+
+
+def run_stage(ctx: Context, stage: Stage) -> StageResult:
+    """Key ``stage`` from its config and the keys of its upstream stages in ``ctx.results``, then take
+    it from the cache or build it (a stage that is not cached: in the run directory)."""
+    if stage.provided is not None and (given := stage.provided(ctx)) is not None:
+        return given
+    upstream = {u: ctx.results[u].key for u in stage.upstream if u in ctx.results}
+    key = stage_key(stage.name, stage.config(ctx.cfg), upstream, stage.version)
+    t0 = time.time()
+    if not stage.cached:
+        metrics = stage.build(ctx, ctx.run_dir, key)
+        return StageResult(stage.name, key, ctx.run_dir / stage.artifact, False, time.time() - t0, metrics)
+    built: dict = {}
+
+    def build(tmp: Path):
+        built.update(stage.build(ctx, tmp, key) or {})
+        (tmp / "stage_metrics.json").write_text(json.dumps(built, indent=2, default=float))
+
+    force = stage.name in set(ctx.cfg.get("force") or [])
+    art, hit = cached_stage(ctx.cache, stage.name, key, build, meta={"upstream": upstream}, force=force,
+                            resumable=stage.resumable)
+    metrics = built if not hit else json.loads((art.path / "stage_metrics.json").read_text())
+    return StageResult(stage.name, key, art.path / stage.artifact, hit, time.time() - t0, metrics)

@@ -31,6 +31,25 @@ def check_paths(cfg: DictConfig) -> None:
         from uvt.policy.build import check_backbone_paths
 
         check_backbone_paths(cfg.backbone)
+    check_init(cfg)
+
+
+def check_init(cfg: DictConfig) -> None:
+    """``+pretrain`` and ``policy.init_from``: a valid pretrain node, a uvt policy checkpoint, not both."""
+    planned = _planned(cfg)
+    if cfg.get("pretrain") is not None and "pretrain" in planned:
+        from uvt.pipeline.pretrain import _node
+
+        _node(cfg)
+    init = (cfg.get("policy") or {}).get("init_from")
+    if init is None or "policy" not in planned:
+        return
+    if cfg.get("pretrain") is not None:
+        raise ValueError(f"policy.init_from={init} and +pretrain={cfg.pretrain.get('name')} both give the policy's "
+                         "initial weights: choose one")
+    from uvt.policy.transfer import read_policy_checkpoint
+
+    read_policy_checkpoint(init, "policy.init_from", mmap=True)
 
 
 def _planned(cfg: DictConfig) -> list[str]:

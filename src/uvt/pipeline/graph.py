@@ -1,4 +1,4 @@
-"""The stage graph: demos -> lam -> codes -> mvae -> targets -> policy (+ eval).
+"""The stage graph: demos -> lam -> codes -> mvae -> targets -> [pretrain] -> policy (+ eval).
 
 A ``Stage`` is data: its upstream stages, the config subtree that keys it, a builder and whether it is
 content-cached. Cached stages (``uvt.pipeline.stages``) are built once per key under ``uvt.core.cache``
@@ -12,25 +12,25 @@ from __future__ import annotations
 
 import json
 import logging
-import time
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from uvt.core.cache import ArtifactCache, cached_stage
+from uvt.core.cache import ArtifactCache
 from uvt.core.config import stage_key
 from uvt.core.fileio import write_json_atomic
 from uvt.core.runfiles import METRICS_FILE, read_resumes
 from uvt.pipeline import trainer as T
-from uvt.pipeline.base import STAGE_ORDER, Context, Stage, StageResult
+from uvt.pipeline.base import STAGE_ORDER, Context, Stage, StageResult, run_stage
 from uvt.pipeline.checks import check_paths
 from uvt.pipeline.policy import POLICY_STAGE
+from uvt.pipeline.pretrain import PRETRAIN_STAGE
 from uvt.pipeline.stages import CACHED_STAGES
 
 log = logging.getLogger(__name__)
 
-STAGES: dict[str, Stage] = {s.name: s for s in (*CACHED_STAGES, POLICY_STAGE)}
+STAGES: dict[str, Stage] = {s.name: s for s in (*CACHED_STAGES, PRETRAIN_STAGE, POLICY_STAGE)}
 
 
 def plan(cfg: DictConfig) -> list[str]:
@@ -42,8 +42,9 @@ def plan(cfg: DictConfig) -> list[str]:
     else:
         target = cfg.target.name if "target" in cfg else "uvt"
         codes = [] if cfg.mvae.get("codes_file") else ["lam", "codes"]
+        pretrain = ["pretrain"] if cfg.get("pretrain") is not None else []   # +pretrain=<name>
         needed = {"action": ["demos"], "two_head": ["demos", "lam", "codes"],
-                  "uvt": ["demos", *codes, "mvae", "targets"]}[target] + ["policy"]
+                  "uvt": ["demos", *codes, "mvae", "targets"]}[target] + pretrain + ["policy"]
     cut = STAGE_ORDER.index(cfg.run_until)
     return [s for s in needed if STAGE_ORDER.index(s) <= cut]
 
@@ -65,28 +66,6 @@ def stage_artifacts(cfg: DictConfig) -> dict[str, StageResult]:
         path = (art.path if art else ctx.cache.path(name, key)) / stage.artifact
         ctx.results[name] = StageResult(name, key, path, art is not None, 0.0, {})
     return ctx.results
-
-
-def run_stage(ctx: Context, stage: Stage) -> StageResult:
-    if stage.provided is not None and (given := stage.provided(ctx)) is not None:
-        return given
-    upstream = {u: ctx.results[u].key for u in stage.upstream if u in ctx.results}
-    key = stage_key(stage.name, stage.config(ctx.cfg), upstream, stage.version)
-    t0 = time.time()
-    if not stage.cached:
-        metrics = stage.build(ctx, ctx.run_dir, key)
-        return StageResult(stage.name, key, ctx.run_dir / stage.artifact, False, time.time() - t0, metrics)
-    built: dict = {}
-
-    def build(tmp: Path):
-        built.update(stage.build(ctx, tmp, key) or {})
-        (tmp / "stage_metrics.json").write_text(json.dumps(built, indent=2, default=float))
-
-    force = stage.name in set(ctx.cfg.get("force") or [])
-    art, hit = cached_stage(ctx.cache, stage.name, key, build, meta={"upstream": upstream}, force=force,
-                            resumable=stage.resumable)
-    metrics = built if not hit else json.loads((art.path / "stage_metrics.json").read_text())
-    return StageResult(stage.name, key, art.path / stage.artifact, hit, time.time() - t0, metrics)
 
 
 def print_stage_table(results: list[StageResult]) -> None:

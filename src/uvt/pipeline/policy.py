@@ -17,7 +17,8 @@ import lightning as L
 import numpy as np
 from omegaconf import DictConfig
 
-from uvt.core.config import to_plain
+from uvt.core.config import drop_null_options, to_plain
+from uvt.core.fileio import write_json_atomic
 from uvt.core.progress import progress_bar
 from uvt.core.resume import TrainingStreams, with_atomic_checkpoints
 from uvt.core.runfiles import CHECKPOINTS_DIR, FINAL_POLICY, LAST_CKPT, forget_resumes
@@ -29,11 +30,29 @@ from uvt.pipeline.stages import datamodule
 log = logging.getLogger(__name__)
 
 FINAL = FINAL_POLICY
+INIT_REPORT = "init_from.json"   # which tensors the initial weights gave, and which were skipped and why
 
 
 def policy_config(cfg: DictConfig) -> dict:
     keys = ("backbone", "head", "target", "policy", "seed")
-    return {k: to_plain(cfg[k]) for k in keys if k in cfg}
+    out = drop_null_options({k: to_plain(cfg[k]) for k in keys if k in cfg})   # off options: the keys they had
+    init = out.get("policy", {}).get("init_from")
+    if init is not None:   # a user's checkpoint: its content keys the policy, not its path
+        from uvt.policy.transfer import checkpoint_digest
+
+        out["policy"] = {**out["policy"], "init_from": None, "init_from_sha": checkpoint_digest(init)}
+    return out
+
+
+def init_source(cfg: DictConfig, ctx) -> tuple[str, str] | None:
+    """(what, checkpoint) the policy starts from: the pretrain stage's artifact or ``policy.init_from``."""
+    init = cfg.policy.get("init_from")
+    if cfg.get("pretrain") is not None:
+        if init is not None:
+            raise ValueError(f"policy.init_from={init} and +pretrain={cfg.pretrain.get('name')} both give the "
+                             "policy's initial weights: choose one")
+        return "pretrain", str(ctx.path_of("pretrain"))
+    return ("policy.init_from", str(init)) if init is not None else None
 
 
 def build_module(cfg: DictConfig, dm, ctx):
@@ -55,7 +74,7 @@ def build_module(cfg: DictConfig, dm, ctx):
                         image_size=int(cfg.data.image_size), instructions=instructions,
                         mvae_artifact=mvae_artifact, lam_meta=lam_meta,
                         optim_cfg=to_plain(cfg.policy.get("optim")) or None, seed=int(cfg.seed),
-                        u_train=_u_train(cfg, dm, ctx))
+                        u_train=_u_train(cfg, dm, ctx), augment=to_plain(cfg.policy.get("augment")))
 
 
 def _u_train(cfg: DictConfig, dm, ctx):
@@ -109,6 +128,16 @@ def train_policy(ctx, run_dir, key: str) -> dict:
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     dm = policy_datamodule(cfg, ctx)
     module = build_module(cfg, dm, ctx)
+    init = init_source(cfg, ctx)
+    init_report = None
+    if init is not None and ckpt_path is None:
+        from uvt.policy.transfer import init_from_checkpoint
+
+        init_report = init_from_checkpoint(module, init[1], what=init[0])
+        if T.is_global_zero():
+            write_json_atomic(run_dir / INIT_REPORT, init_report)
+    elif init is not None:   # last.ckpt holds the fine-tuned weights: loading the initial ones would undo them
+        log.info("resuming from %s: the %s weights are not loaded again", ckpt_path, init[0])
     p = cfg.policy
     checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, save_last=True, save_top_k=0,
                                                      every_n_train_steps=int(p.ckpt_every))
@@ -142,6 +171,9 @@ def train_policy(ctx, run_dir, key: str) -> dict:
         trainer.save_checkpoint(run_dir / FINAL)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(("val/", "eval/"))}
         metrics["steps"] = int(trainer.global_step)
+        if init_report is not None:
+            metrics.update({f"init/{k}": init_report[k] for k in ("loaded_tensors", "loaded_params", "policy_tensors")})
+            metrics["init/skipped"] = len(init_report["skipped"])
         if streams.resumed_from is not None:
             metrics["resumed_from_step"] = streams.resumed_from
         if rollout is not None and rollout.last_eval_step is not None:

@@ -88,10 +88,12 @@ def check_backbone_paths(backbone_cfg) -> None:
 def build_policy(backbone_cfg, head_cfg, target_cfg, *, action_stats: dict, proprio_stats: dict, chunk: int,
                  action_dim: int, proprio_dim: int, num_views: int, image_size: int | tuple[int, int],
                  instructions: list[str], mvae_artifact=None, lam_meta: dict | None = None,
-                 optim_cfg: dict | None = None, seed: int = 0, u_train: np.ndarray | None = None) -> VLAModule:
+                 optim_cfg: dict | None = None, seed: int = 0, u_train: np.ndarray | None = None,
+                 augment: dict | None = None) -> VLAModule:
     """A fresh VLAModule. ``*_cfg``: the composed conf/{backbone,head,target} nodes (DictConfig or dict).
     The optimiser config is the head's ``optim`` block updated by ``optim_cfg``. ``u_train`` (S, D): the
-    valid training rows of the targets artifact, which ``target.standardize`` takes its statistics from."""
+    valid training rows of the targets artifact, which ``target.standardize`` takes its statistics from.
+    ``augment``: ``policy.augment`` (``uvt.policy.augment``), applied to training batches only."""
     backbone_cfg = _plain(backbone_cfg, "backbone")
     head_cfg = _plain(head_cfg, "head")
     target_cfg = _plain(target_cfg, "target")
@@ -124,7 +126,7 @@ def build_policy(backbone_cfg, head_cfg, target_cfg, *, action_stats: dict, prop
                      action_stats=action_stats, proprio_stats=proprio_stats, chunk=int(chunk),
                      action_dim=int(action_dim), proprio_dim=int(proprio_dim), num_views=int(num_views),
                      image_size=image_size, mvae_config=mvae_config, lam_meta=lam_meta, optim=optim,
-                     seed=int(seed), action_decoder=decoder)
+                     seed=int(seed), action_decoder=decoder, augment=to_plain(augment))
 
 
 def load_policy(ckpt_path: str | Path, map_location: str | torch.device = "cpu") -> VLAModule:

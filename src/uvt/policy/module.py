@@ -19,6 +19,7 @@ from hydra.utils import get_class
 from torch import Tensor, nn
 
 from uvt.data.normalize import QuantileNormalizer
+from uvt.policy.augment import augment_images, check_augment
 from uvt.policy.backbones.base import BackboneOutput
 from uvt.policy.optim import build_optimizer
 from uvt.policy.targets.base import action_weights, masked_mean
@@ -56,7 +57,7 @@ class VLAModule(L.LightningModule):
                  proprio_stats: dict, chunk: int, action_dim: int, proprio_dim: int, num_views: int,
                  image_size: int | list[int], mvae_config: dict | None = None, lam_meta: dict | None = None,
                  optim: dict | None = None, seed: int = 0, action_decoder: nn.Module | None = None,
-                 load_pretrained: bool = True):
+                 load_pretrained: bool = True, augment: dict | None = None):
         super().__init__()
         # action_decoder (a module) and load_pretrained (a loading switch) are not configuration.
         self.save_hyperparameters(ignore=["action_decoder", "load_pretrained"])
@@ -66,6 +67,7 @@ class VLAModule(L.LightningModule):
         self.image_hw = (int(size[0]), int(size[1]))
         self.chunk, self.action_dim, self.proprio_dim = int(chunk), int(action_dim), int(proprio_dim)
         self.num_views = int(num_views)
+        self.augment = check_augment(augment, self.image_hw)   # policy.augment: training batches only
         self.optim_cfg = dict(optim or {})
         self.seed = int(seed)
         self.action_norm = QuantileNormalizer(action_stats["q01"], action_stats["q99"])
@@ -133,6 +135,8 @@ class VLAModule(L.LightningModule):
 
     # --- Lightning ----------------------------------------------------------------------------
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
+        if self.augment:
+            batch = {**batch, "images": augment_images(batch["images"], self.augment)}
         _, _, terms = self._step(batch)
         B = batch["actions"].shape[0]
         for k, v in terms.items():
