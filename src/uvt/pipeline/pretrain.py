@@ -57,12 +57,9 @@ def _node(cfg: DictConfig) -> dict:
     return p
 
 
-def _data_cfg(cfg: DictConfig, data: dict) -> DictConfig:
-    """``cfg`` with ``data`` replaced by one pretraining demo set (what the demos stage reads)."""
-    plain = to_plain(cfg)
-    plain["data"] = data
-    plain["force"] = []      # force=[demos] is about the run's own demos
-    return OmegaConf.create(plain)
+def _data_cfg(data: dict) -> DictConfig:
+    """The config the demos stage reads (``data``, ``force``) for one pretraining demo set."""
+    return OmegaConf.create({"data": data, "force": []})   # force=[demos] is about the run's own demos
 
 
 def _demos_key(cfg: DictConfig) -> str:
@@ -79,7 +76,7 @@ def pretrain_config(cfg: DictConfig) -> dict:
     p = _node(cfg)
     data = {}
     for name, d in sorted(p["data"].items()):
-        data[name] = {"demos": _demos_key(_data_cfg(cfg, d)), **{k: d.get(k) for k in DATASET_KEYS}}
+        data[name] = {"demos": _demos_key(_data_cfg(d)), **{k: d.get(k) for k in DATASET_KEYS}}
     return {"pretrain": {"data": data, "target": p["target"], **{k: p.get(k) for k in SCHEDULE_KEYS}},
             "backbone": to_plain(cfg.backbone), "head": to_plain(cfg.head), "seed": upstream_seed(cfg),
             **_dev_run(cfg)}
@@ -89,7 +86,7 @@ def pretrain_demos(ctx: Context) -> dict[str, StageResult]:
     """Each pretraining demo set, taken from the cache or collected there (the demos stage's builder)."""
     out = {}
     for name, d in sorted(_node(ctx.cfg)["data"].items()):
-        sub = Context(_data_cfg(ctx.cfg, d), ctx.cache, ctx.run_dir)
+        sub = Context(_data_cfg(d), ctx.cache, ctx.run_dir)
         res = run_stage(sub, DEMOS_STAGE)
         log.info("pretrain demos %-16s %s %s", name, res.key, "cache hit" if res.hit else "computed")
         out[name] = res
