@@ -342,3 +342,38 @@ def test_mvae_killed_at_any_step_resumes_in_its_work_dir_and_ends_the_same(tmp_p
 
     load_artifact(rb)
     assert (rb / "meta.json").is_file()
+
+
+PRETRAIN = ("+experiment=smoke", "+pretrain=smoke", "target=action", "num_threads=1", "run_until=pretrain",
+            "pretrain.val_every=20", "logger.progress=log")
+
+
+@pytest.mark.slow
+def test_pretrain_killed_at_any_step_resumes_in_its_work_dir_and_ends_the_same(tmp_path):
+    """The pretrain stage (checkpoints every 2 of 40 steps, in the cache's work dir): killed twice at
+    arbitrary steps, it publishes nothing until done and ends with the uninterrupted build's weights
+    and metrics. Its demos (and the run's own) are collected once, beforehand."""
+    demos = tmp_path / "demos_cache"
+    _run(_cmd(tmp_path / "demos_out", *PRETRAIN, "pretrain.max_steps=1", "run_name=demos"), _env(tmp_path, demos),
+         tmp_path, tmp_path / "demos.log")
+    ref_cache, cache = tmp_path / "ref_cache", tmp_path / "cache"
+    for c in (ref_cache, cache):
+        shutil.copytree(demos / "demos", c / "demos")
+    run = (*PRETRAIN, "pretrain.max_steps=40")
+    ref = _Background(_cmd(tmp_path / "ref_out", *run, "run_name=ref"), _env(tmp_path, ref_cache), tmp_path,
+                      tmp_path / "ref.log")
+    env, cmd = _env(tmp_path, cache), _cmd(tmp_path / "out", *run, "run_name=killed")
+    shown = _killed_twice_then_finished(cmd, env, tmp_path, cache, "pretrain", (13, 27), "checkpoints/last.ckpt",
+                                        "resuming the pretraining from")
+    assert shown < 40
+    ref.wait()
+
+    steps = _recorded_resumes(tmp_path / "out" / "killed", "pretrain")
+    assert len(steps) == 2 and 0 < steps[0] < steps[1] < 40 and all(s % 2 == 0 for s in steps), steps
+    (ra,), (rb,) = list(ref_cache.glob("pretrain/[!.]*")), list(cache.glob("pretrain/[!.]*"))
+    assert ra.name == rb.name and not (rb / "checkpoints").exists()
+    _same_state_dicts(torch.load(ra / "pretrain.ckpt", weights_only=True)["state_dict"],
+                      torch.load(rb / "pretrain.ckpt", weights_only=True)["state_dict"])
+    qa, qb = (json.loads((r / "stage_metrics.json").read_text()) for r in (ra, rb))
+    assert qb.pop("resumed_from_step") == steps[-1] and qa["steps"] == 40 and "val/loss" in qa
+    assert qa == qb
