@@ -17,7 +17,7 @@ benchmark:
 upstream_seed: 0        # one LAM and one MVAE per config, shared by the policy seeds
 data:
   tasks: null
-  demos_per_task: 30
+  demos_per_task: 30    # LIBERO releases 50 per task: data.demos_per_task=50 collects 50 (no other cap)
   render_mode: lite
 policy:
   max_steps: ${benchmark.late_steps}

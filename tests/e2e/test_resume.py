@@ -240,14 +240,17 @@ EXACT = ("+experiment=smoke", "num_threads=1", "policy.max_steps=30", "policy.ck
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("head", ["flow_matching", "regression"])
-def test_policy_killed_at_any_step_ends_where_the_uninterrupted_run_ends(smoke_cache, tmp_path, head):
+@pytest.mark.parametrize("head,extra", [("flow_matching", ()), ("regression", ()),
+                                        ("regression", ("policy.augment={shift: 2}",))],
+                         ids=["flow_matching", "regression", "regression-augment"])
+def test_policy_killed_at_any_step_ends_where_the_uninterrupted_run_ends(smoke_cache, tmp_path, head, extra):
     """Killed at step >= 13 (checkpoint 10, whose validation the resume does not redo), resumed, killed
-    again at step >= 24, resumed: the same weights, validation metrics and CSV log as one straight run."""
+    again at step >= 24, resumed: the same weights, validation metrics and CSV log as one straight run
+    (with image augmentation too: its draws come from the RNG streams the checkpoint restores)."""
     env = _env(tmp_path, smoke_cache)
     out = tmp_path / "out"
-    ref = _Background(_cmd(out, *EXACT, f"head={head}", "run_name=ref"), env, tmp_path, tmp_path / "ref.log")
-    cmd = _cmd(out, *EXACT, f"head={head}", "run_name=killed")
+    ref = _Background(_cmd(out, *EXACT, f"head={head}", *extra, "run_name=ref"), env, tmp_path, tmp_path / "ref.log")
+    cmd = _cmd(out, *EXACT, f"head={head}", *extra, "run_name=killed")
     logs = _kill_twice_then_finish(cmd, env, tmp_path, (13, 24))
     ref.wait()
     assert "resuming the policy from" in logs[1] and "resuming the policy from" in logs[2]

@@ -105,6 +105,10 @@ def test_init_checks_fail_before_any_stage(tmp_path):
         check_init(compose([*LIBERO, f"policy.init_from={junk}", "+pretrain=libero_other"]))
     with pytest.raises(ValueError, match="pretrain.target must be the action target"):
         check_init(compose([*LIBERO, "+pretrain=libero_other", "pretrain.target.name=uvt"]))
+    with pytest.raises(ValueError, match=r"policy.augment.shift=40"):
+        check_init(compose([*LIBERO, "policy.augment={shift: 40}"]))
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['shfit'\]"):
+        check_init(compose([*LIBERO, "policy.augment={shfit: 4}"]))
     with pytest.raises(ValueError, match="pretrain.max_steps must be >= 1"):
         check_init(compose([*LIBERO, "+pretrain=libero_other", "pretrain.max_steps=0"]))
 

@@ -35,14 +35,24 @@ def check_paths(cfg: DictConfig) -> None:
 
 
 def check_init(cfg: DictConfig) -> None:
-    """``+pretrain`` and ``policy.init_from``: a valid pretrain node, a uvt policy checkpoint, not both."""
+    """``+pretrain``, ``policy.init_from`` and ``policy.augment``: a valid pretrain node, a uvt policy
+    checkpoint (not both), augmentation values the frames allow."""
     planned = _planned(cfg)
     if cfg.get("pretrain") is not None and "pretrain" in planned:
         from uvt.pipeline.pretrain import _node
 
         _node(cfg)
+    if "policy" not in planned:
+        return
+    augment = (cfg.get("policy") or {}).get("augment")
+    if augment is not None:
+        from uvt.core.config import to_plain
+        from uvt.policy.augment import check_augment
+
+        size = int((cfg.get("data") or {}).get("image_size", 0) or 0)
+        check_augment(to_plain(augment), (size, size) if size else (1 << 30, 1 << 30))
     init = (cfg.get("policy") or {}).get("init_from")
-    if init is None or "policy" not in planned:
+    if init is None:
         return
     if cfg.get("pretrain") is not None:
         raise ValueError(f"policy.init_from={init} and +pretrain={cfg.pretrain.get('name')} both give the policy's "
