@@ -138,6 +138,8 @@ def train_policy(ctx, run_dir, key: str) -> dict:
             write_json_atomic(run_dir / INIT_REPORT, init_report)
     elif init is not None:   # last.ckpt holds the fine-tuned weights: loading the initial ones would undo them
         log.info("resuming from %s: the %s weights are not loaded again", ckpt_path, init[0])
+    elif ckpt_path is None and T.is_global_zero():   # a fresh start from random init: no earlier run's report
+        (run_dir / INIT_REPORT).unlink(missing_ok=True)
     p = cfg.policy
     checkpoint = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, save_last=True, save_top_k=0,
                                                      every_n_train_steps=int(p.ckpt_every))
