@@ -18,8 +18,15 @@ def _train(tmp_path, *overrides, run_name="smoke"):
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("smoke")
-    metrics, _ = _train(tmp)
+    metrics, res = _train(tmp)
+    (tmp / "train_output.txt").write_text(res.stdout + res.stderr)
     return tmp, metrics
+
+
+def test_smoke_chain_prints_none_of_lightnings_three_avoidable_warnings(smoke):
+    out = (smoke[0] / "train_output.txt").read_text()
+    for msg in ("but have no `val_dataloader`", "module(s) in eval mode", "`weights_only` was not set"):
+        assert msg not in out, msg
 
 
 def test_smoke_chain_runs_every_stage(smoke):

@@ -157,6 +157,21 @@ def test_same_seed_reproduces_the_same_lam(tmp_path):
     assert torch.equal(a.encode(v_t, v_tk)[0], b.encode(v_t, v_tk)[0])
 
 
+def test_fit_without_validation_gives_no_lightning_validation_warning(tmp_path, recwarn):
+    # The default fit does not validate: its module has no validation_step (Lightning warned
+    # "You defined a `validation_step` but have no `val_dataloader`").
+    fit("pixel", tmp_path, steps=2)
+    assert not [w for w in recwarn if "validation_step" in str(w.message)]
+
+
+def test_fit_with_validation_logs_val_metrics(tmp_path):
+    train, val = loaders()
+    train_lam(cfg("pixel"), train, val, max_steps=4, out_dir=tmp_path, seed=0,
+              trainer_kwargs={"enable_progress_bar": False, "limit_val_batches": 1, "val_check_interval": 2})
+    rows = list(csv.DictReader(open(next(tmp_path.glob("logs/*/metrics.csv")))))
+    assert any(r.get("val/loss") for r in rows)
+
+
 @pytest.mark.parametrize("quantizer", ["vq", "fsq"])
 def test_language_stage(quantizer, tmp_path):
     train, val = loaders()

@@ -169,6 +169,16 @@ def test_uvt_decoder_starts_as_an_exact_copy_of_the_mvae_decoder(head):
     torch.testing.assert_close(m.target.decode(u.view(3, 1, 32)), art.model.decode_actions(u), rtol=0, atol=0)
 
 
+def test_uvt_policy_starts_with_every_module_in_training_mode():
+    # The MVAE artifact loads in eval mode; its copied decoder must not keep that mode (Lightning
+    # warned "Found 6 module(s) in eval mode at the start of training").
+    art = make_artifact()
+    art.model.eval()
+    m = build(target="uvt", artifact=art)
+    assert [n for n, x in m.named_modules() if not x.training] == []
+    assert not art.model.action_decoder.training      # the artifact's own decoder is left as it was
+
+
 def test_uvt_decode_gradient_switch():
     batch = make_batch()
     for grad_to_policy in (True, False):

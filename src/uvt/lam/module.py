@@ -59,10 +59,6 @@ class LAMModule(L.LightningModule):
     def training_step(self, batch, batch_idx):
         return self._step(batch, "train")
 
-    def validation_step(self, batch, batch_idx):
-        with torch.no_grad():
-            self._step(batch, "val")
-
     def optimizer_step(self, *args, **kwargs):
         # The EMA target update belongs to the step, before the step's checkpoint is written: in
         # on_train_batch_end (after the checkpoint callbacks) a resumed fit would miss one update.
@@ -87,3 +83,12 @@ class LAMModule(L.LightningModule):
 
         sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+class ValidatedLAMModule(LAMModule):
+    """A LAMModule that also validates. Only a fit that has a val loader uses it: a module with a
+    ``validation_step`` and no val loader makes Lightning warn, and the default fit does not validate."""
+
+    def validation_step(self, batch, batch_idx):
+        with torch.no_grad():
+            self._step(batch, "val")

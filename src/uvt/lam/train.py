@@ -25,7 +25,7 @@ from uvt.core.resume import TrainingStreams, with_atomic_checkpoints
 from .batch import lam_inputs
 from .build import save_lam
 from .metrics import lam_quality_metrics
-from .module import LAMModule
+from .module import LAMModule, ValidatedLAMModule
 from .protocol import check_frames
 
 log = logging.getLogger(__name__)
@@ -72,7 +72,9 @@ def train_lam(lam_cfg, train_loader, val_loader, *, max_steps: int, out_dir: str
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     L.seed_everything(int(seed), workers=True, verbose=False)
-    module = LAMModule(cfg, int(max_steps))
+    # Validation runs only when the trainer kwargs ask for val batches (the default fit has none).
+    validate = val_loader is not None and (trainer_kwargs or {}).get("limit_val_batches", 0) not in (0, 0.0)
+    module = (ValidatedLAMModule if validate else LAMModule)(cfg, int(max_steps))
     check_first_batch(module.lam, train_loader, "train_loader")
     if val_loader is not None:
         check_first_batch(module.lam, val_loader, "val_loader")
@@ -99,7 +101,6 @@ def train_lam(lam_cfg, train_loader, val_loader, *, max_steps: int, out_dir: str
         kwargs["callbacks"].append(progress_bar({}, int(max_steps)))
     trainer = L.Trainer(**kwargs)
     start = time.perf_counter()
-    validate = val_loader is not None and kwargs.get("limit_val_batches", 0) not in (0, 0.0)
     if ckpt_path is not None:
         log.info("resuming the LAM from %s", ckpt_path)
     trainer.fit(module, train_dataloaders=train_loader, val_dataloaders=val_loader if validate else None,

@@ -139,7 +139,8 @@ def train_policy(ctx, run_dir, key: str) -> dict:
         if ckpt_path:
             log.info("resuming the policy from %s", ckpt_path)
         trainer.fit(module, datamodule=dm, ckpt_path=ckpt_path)
-        trainer.save_checkpoint(run_dir / FINAL)
+        # weights_only=False: the full state, as before (explicit, or Lightning logs that it chose the default)
+        trainer.save_checkpoint(run_dir / FINAL, weights_only=False)
         metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(("val/", "eval/"))}
         metrics["steps"] = int(trainer.global_step)
         if streams.resumed_from is not None:

@@ -83,7 +83,9 @@ class VLAModule(L.LightningModule):
             decoder = None
             if mvae_config is not None:
                 if action_decoder is not None:
-                    decoder = copy.deepcopy(action_decoder)   # g_a starts as the MVAE's decoder, exactly
+                    # g_a starts as the MVAE's decoder, exactly; the artifact loads in eval mode, but g_a is
+                    # trained here (Lightning keeps each module's mode, and warns about eval ones at fit start)
+                    decoder = copy.deepcopy(action_decoder).train()
                 else:
                     from uvt.mvae.model import MVAE
                     decoder = MVAE(**mvae_config).action_decoder  # weights come from the checkpoint
