@@ -28,6 +28,9 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import pickle
+import re
+import warnings
 from dataclasses import dataclass
 from functools import cache, lru_cache
 
@@ -171,11 +174,60 @@ def get_task(task: str | int | LiberoTask, suite: str | None = None) -> LiberoTa
     return by_name[task]
 
 
+def _numpy_globals() -> dict[str, object]:
+    """What a pickled numeric numpy array refers to, by the names a pickle uses (numpy 1 and 2 name
+    the array rebuilder differently; a file written by either loads under both)."""
+    rebuild = np.ndarray.__reduce__(np.zeros(0))[0]
+    names = {"numpy.core.multiarray._reconstruct": rebuild, "numpy._core.multiarray._reconstruct": rebuild,
+             "numpy.ndarray": np.ndarray, "numpy.dtype": np.dtype}
+    for code in np.typecodes["AllInteger"] + np.typecodes["AllFloat"] + "?":
+        cls = type(np.dtype(code))      # the dtype's own class (numpy.dtypes.Float64DType): pickles BUILD it
+        names[f"{cls.__module__}.{cls.__qualname__}"] = cls
+    return names
+
+
+class _NumpyOnlyUnpickler(pickle.Unpickler):
+    """Unpickles numpy arrays and nothing else: any other global is refused before it is looked up."""
+
+    def find_class(self, module: str, name: str):
+        obj = _numpy_globals().get(f"{module}.{name}")
+        if obj is None:
+            raise pickle.UnpicklingError(f"Unsupported global: GLOBAL {module}.{name} was not an allowed global")
+        return obj
+
+
+class _NumpyOnlyPickle:
+    """A ``pickle_module`` for torch.load (its ``Unpickler`` is all torch takes from it)."""
+
+    Unpickler = _NumpyOnlyUnpickler
+    load = staticmethod(lambda f, **kw: _NumpyOnlyUnpickler(f, **kw).load())
+
+
 @lru_cache(maxsize=32)
 def _load_init_states(path: str) -> np.ndarray:
+    """LIBERO's init states: a numpy array saved with torch.save. Loaded with ``weights_only=True`` and
+    numpy-only safe globals, so no other pickled object is built and no pickled code runs."""
     import torch
 
-    states = torch.load(path, weights_only=False)   # a pickled numpy array (LIBERO's format)
+    allowed = [(obj, name) for name, obj in _numpy_globals().items()]
+    try:
+        try:
+            with torch.serialization.safe_globals(allowed), warnings.catch_warnings():
+                warnings.filterwarnings("ignore", "Detected pickle protocol", UserWarning)  # handled below
+                states = torch.load(path, map_location="cpu", weights_only=True)
+        except pickle.UnpicklingError as e:
+            if "Unsupported operand" not in str(e):
+                raise
+            # LIBERO-PRO saved most of its files with pickle protocol 4, whose framing torch's weights-only
+            # unpickler does not read: the same numpy-only allowlist, applied by pickle's own unpickler.
+            states = torch.load(path, map_location="cpu", weights_only=False, pickle_module=_NumpyOnlyPickle)
+    except pickle.UnpicklingError as e:
+        found = re.search(r"GLOBAL (\S+) was not an allowed global", str(e))
+        what = f"a pickled {found.group(1)}" if found else "something other than a numpy array"
+        raise ValueError(f"LIBERO init states file {path} holds {what}: refused (init states are a numpy array "
+                         f"saved with torch.save; nothing else is unpickled)") from None
+    if not isinstance(states, (np.ndarray, torch.Tensor)) or np.asarray(states).dtype.kind not in "biuf":
+        raise ValueError(f"LIBERO init states file {path} holds a {type(states).__name__}, not a numeric array")
     return np.asarray(states, dtype=np.float64)
 
 
