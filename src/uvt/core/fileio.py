@@ -20,6 +20,14 @@ def _fsync(path: Path) -> None:
         os.fsync(fh.fileno())
 
 
+def fsync_tree(root: str | os.PathLike) -> None:
+    """fsync every file under ``root`` (before a ``swap_dir`` publishes a directory written by a library)."""
+    for p in Path(root).rglob("*"):
+        if p.is_file() and not p.is_symlink():
+            with open(p, "rb") as fh:
+                os.fsync(fh.fileno())
+
+
 def temp_name(path: str | os.PathLike) -> Path:
     """The per-process temp sibling of ``path`` (``<name>.<pid>.tmp``)."""
     path = Path(path)
@@ -75,3 +83,19 @@ def temp_dir_for(dst: str | os.PathLike) -> Path:
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     return tmp
+
+
+def replace_symlink(link: str | os.PathLike, target: str | os.PathLike, *, target_is_directory: bool = False) -> None:
+    """Point the symlink ``link`` at ``target`` by a rename: a concurrent reader sees the old link or the
+    new one, never none."""
+    link = Path(link)
+    tmp = link.with_name(f".{link.name}.{os.getpid()}.tmp")
+    if tmp.is_symlink() or tmp.exists():
+        tmp.unlink()
+    try:
+        os.symlink(target, tmp, target_is_directory=target_is_directory)
+        os.replace(tmp, link)
+    except BaseException:
+        if tmp.is_symlink():
+            tmp.unlink()
+        raise

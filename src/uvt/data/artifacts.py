@@ -1,7 +1,7 @@
 """The per-sample artifacts of docs/architecture.md: ``codes.npz`` (LAM codes z_t) and ``targets.npz``
 (unified targets u_t), keyed by (demo, t).
 
-Plain ``.npz`` (no pickled objects), written atomically (temp file + ``os.replace``) so a killed run
+Plain ``.npz`` (no pickled objects), written atomically (``uvt.core.fileio.atomic_path``) so a killed run
 leaves either the old file or the new one, and validated on save and on load with errors that name
 the file and the array.
 """
@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from uvt.core.fileio import atomic_path
 
 CODES_KEYS = ("demo", "t", "codes", "valid", "num_tokens", "codebook_size")
 TARGETS_KEYS = ("demo", "t", "u", "valid")
@@ -82,13 +84,9 @@ def _save_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> Path:
     path = Path(path)
     if path.suffix != ".npz":
         raise ArtifactError(f"{path}: artifact files end in .npz")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:  # a file object: np.savez would otherwise append '.npz' to the temp name
+    # a file object: np.savez would otherwise append '.npz' to the temp name
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
     return path
 
 

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from uvt.core.fileio import write_json_atomic
 from uvt.data.demos import SPLITS, Demo, DemoSet
 from uvt.data.hdf5 import PART_SUFFIX, DemoFile, DemoFileError, split_demos
 from uvt.data.keymap import KeyMap, make_key_map
@@ -193,10 +194,8 @@ def norm_stats(demo_set: DemoSet, key_map: KeyMap | str | Mapping | None = None,
             log.warning("%s: unreadable stats cache (%s); recomputing", path, e)
     stats = compute_norm_stats(demo_set.demos())
     if cache:
-        tmp = path.with_name(path.name + ".tmp")
         try:
-            tmp.write_text(json.dumps({"fingerprint": _fingerprint(demo_set.files, km), "stats": stats}))
-            os.replace(tmp, path)
+            write_json_atomic(path, {"fingerprint": _fingerprint(demo_set.files, km), "stats": stats}, indent=None)
         except OSError as e:
             log.warning("%s: cannot cache normalisation stats (%s)", path, e)
     return stats

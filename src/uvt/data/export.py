@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from uvt.core.fileio import write_text_atomic
+from uvt.core.fileio import fsync_tree, swap_dir, write_text_atomic
 from uvt.data.dataset import find_demo_files
 from uvt.data.hdf5 import PART_SUFFIX, TMP_SUFFIX, DemoFile, DemoFileError
 from uvt.data.keymap import make_key_map
@@ -94,13 +94,6 @@ def _robot_type(env_args: Mapping[str, Any] | None) -> str | None:
     if isinstance(robots, list) and robots:
         return "+".join(str(r).lower() for r in robots)
     return None
-
-
-def _fsync_tree(root: Path) -> None:
-    for p in root.rglob("*"):
-        if p.is_file():
-            with open(p, "rb") as fh:
-                os.fsync(fh.fileno())
 
 
 def _open_sources(demos_dir, key_map, tasks, fps) -> list[DemoFile]:
@@ -176,14 +169,8 @@ def export_lerobot(demos_dir: str | os.PathLike, out_dir: str | os.PathLike, rep
             f.close()
         if bars:
             ds_logging.enable_progress_bar()
-    _fsync_tree(part)
-    if out.exists():  # overwrite: move the old dataset aside first, so one of the two is always whole
-        old = out.with_name(f"{out.name}.{os.getpid()}{TMP_SUFFIX}")
-        os.replace(out, old)
-        os.replace(part, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(part, out)
+    fsync_tree(part)
+    swap_dir(part, out)   # overwrite: the old dataset is moved aside first, so one of the two is always whole
     summary.root, summary.seconds = out, time.time() - t0
     log.info("%s: %d episodes, %d frames of %d tasks in %.1f s (%.0f frames/s)", out, summary.episodes,
              summary.frames, len(summary.tasks), summary.seconds, summary.frames_per_second)

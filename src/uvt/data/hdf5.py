@@ -22,7 +22,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from uvt.core.fileio import write_text_atomic
+from uvt.core.fileio import atomic_path, write_text_atomic
 from uvt.data.keymap import KeyMap, axis_angle_to_quat, make_key_map
 
 log = logging.getLogger(__name__)
@@ -64,11 +64,6 @@ def split_demos(names: list[str], train_fraction: float, seed: int) -> tuple[lis
     train = [nm for i, nm in enumerate(names) if i not in valid_idx]
     valid = [nm for i, nm in enumerate(names) if i in valid_idx]
     return train, valid
-
-
-def _fsync(path: Path) -> None:
-    with open(path, "rb+") as fh:
-        os.fsync(fh.fileno())
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -220,11 +215,8 @@ class DemoWriter:
         attrs = {"num_samples": int(arrays["actions"].shape[0]), "model_file": model_file,
                  "seed": int(seed), "attempt": attempt}
         final = self.part / f"attempt_{attempt:06d}.hdf5"
-        tmp = final.with_name(final.name + TMP_SUFFIX)
-        with h5py.File(tmp, "w") as f:
+        with atomic_path(final) as tmp, h5py.File(tmp, "w") as f:
             _write_demo_group(f.create_group("demo"), arrays, attrs)
-        _fsync(tmp)
-        os.replace(tmp, final)
         self._demos[attempt] = final
 
     def frames_missing(self) -> list[int]:
@@ -243,8 +235,7 @@ class DemoWriter:
         """Add the camera frames (``{"<camera>_image": uint8 (T, H, W, 3)}``) of a demo recorded with
         ``frames_later=True``: the shard is rewritten beside itself and renamed over (kill-safe)."""
         shard = self._demos[attempt]
-        tmp = shard.with_name(shard.name + TMP_SUFFIX)
-        with h5py.File(shard, "r") as src, h5py.File(tmp, "w") as dst:
+        with atomic_path(shard) as tmp, h5py.File(shard, "r") as src, h5py.File(tmp, "w") as dst:
             T = int(src["demo"].attrs["num_samples"])
             src.copy(src["demo"], dst, name="demo")
             arrays = {}
@@ -258,8 +249,6 @@ class DemoWriter:
             if not arrays:
                 raise DemoFileError("add_frames: no frames given")
             _write_demo_group(dst["demo"], arrays, {})
-        _fsync(tmp)
-        os.replace(tmp, shard)
 
     def add_failure(self, attempt: int, seed: int) -> None:
         attempt = self._check_attempt(attempt)
@@ -279,27 +268,25 @@ class DemoWriter:
                                 f"frames_later=True); render them (add_frames) before finalize")
         names = [demo_name(i) for i in range(len(self._demos))]
         train, valid = split_demos(names, train_fraction, split_seed)
-        tmp = self.path.with_name(self.path.name + TMP_SUFFIX)
         total = 0
-        with h5py.File(tmp, "w") as out:
-            data = out.create_group("data")
-            for name, attempt in zip(names, sorted(self._demos)):
-                with h5py.File(self._demos[attempt], "r") as src:
-                    src.copy(src["demo"], data, name=name)
-                    total += int(src["demo"].attrs["num_samples"])
-            data.attrs.update({
-                "env_args": json.dumps(self.meta["env_args"]), "total": total,
-                "task": self.meta["task"], "suite": self.meta["suite"],
-                "instruction": self.meta["instruction"],
-                "attempts": len(self.done_attempts), "failures": len(self._failures)})
-            mask = out.create_group("mask")
-            mask.create_dataset("train", data=np.array(train, dtype="S"))
-            mask.create_dataset("valid", data=np.array(valid, dtype="S"))
-        with h5py.File(tmp, "r") as f:  # validate against the cameras actually recorded
-            cameras = _image_keys(f["data/demo_0/obs"])
-        validate_file(tmp, {"cameras": cameras}, allow_partial_name=True)
-        _fsync(tmp)
-        os.replace(tmp, self.path)
+        with atomic_path(self.path) as tmp:
+            with h5py.File(tmp, "w") as out:
+                data = out.create_group("data")
+                for name, attempt in zip(names, sorted(self._demos)):
+                    with h5py.File(self._demos[attempt], "r") as src:
+                        src.copy(src["demo"], data, name=name)
+                        total += int(src["demo"].attrs["num_samples"])
+                data.attrs.update({
+                    "env_args": json.dumps(self.meta["env_args"]), "total": total,
+                    "task": self.meta["task"], "suite": self.meta["suite"],
+                    "instruction": self.meta["instruction"],
+                    "attempts": len(self.done_attempts), "failures": len(self._failures)})
+                mask = out.create_group("mask")
+                mask.create_dataset("train", data=np.array(train, dtype="S"))
+                mask.create_dataset("valid", data=np.array(valid, dtype="S"))
+            with h5py.File(tmp, "r") as f:  # validate against the cameras actually recorded
+                cameras = _image_keys(f["data/demo_0/obs"])
+            validate_file(tmp, {"cameras": cameras}, allow_partial_name=True)
         shutil.rmtree(self.part)
         self._finalized = True
         log.info("%s: %d demos, %d steps, %d failures", self.path, len(names), total, len(self._failures))

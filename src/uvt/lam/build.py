@@ -10,6 +10,7 @@ from pathlib import Path
 import torch
 
 from uvt.core.config import plain_mapping
+from uvt.core.fileio import atomic_path
 
 from .models import LAM_CLASSES, LAMBase
 
@@ -54,11 +55,9 @@ def build_lam(lam_cfg) -> LAMBase:
 def save_lam(lam: LAMBase, path: str | os.PathLike) -> Path:
     """Atomic write of {format, config, state_dict}."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save({"format": CHECKPOINT_FORMAT, "config": lam.config,
-                "state_dict": {k: v.detach().cpu() for k, v in lam.state_dict().items()}}, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save({"format": CHECKPOINT_FORMAT, "config": lam.config,
+                    "state_dict": {k: v.detach().cpu() for k, v in lam.state_dict().items()}}, tmp)
     return path
 
 

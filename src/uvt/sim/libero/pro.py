@@ -30,6 +30,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
+from uvt.core.fileio import write_text_atomic
 from uvt.sim.libero.assets import LiberoSetupError, _link_assets, ensure_libero, libero_home
 
 LIBEROPRO_DIST = ("rpent-liberopro", "0.2.0")
@@ -121,9 +122,7 @@ def _import_with_own_config(package_dir: Path) -> Path:
     want = _config_dict(package_dir, home)
     if not config_file.is_file() or yaml.safe_load(config_file.read_text()) != want:
         home.mkdir(parents=True, exist_ok=True)
-        tmp = config_file.with_name(f".config-{os.getpid()}.yaml")
-        tmp.write_text(yaml.safe_dump(want))
-        os.replace(tmp, config_file)   # atomic: parallel workers read a whole file
+        write_text_atomic(config_file, yaml.safe_dump(want))   # atomic: parallel workers read a whole file
     saved = os.environ.get("LIBERO_CONFIG_PATH")
     os.environ["LIBERO_CONFIG_PATH"] = str(home)   # read by liberopro.liberopro at import, and only then
     try:
