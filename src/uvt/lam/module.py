@@ -3,10 +3,10 @@ perplexity logged every step, the optional UniVLA-style language stage switched 
 
 from __future__ import annotations
 
-import math
-
 import lightning as L
 import torch
+
+from uvt.core.schedule import warmup_cosine
 
 from .batch import lam_inputs
 from .build import build_lam
@@ -74,14 +74,7 @@ class LAMModule(L.LightningModule):
         warmup = int(c.get("warmup_steps", 100))
         floor = float(c.get("min_lr_ratio", 0.1))
         total = max(self.max_steps, warmup + 1)
-
-        def factor(step: int) -> float:
-            if step < warmup:
-                return (step + 1) / warmup
-            progress = min(1.0, (step - warmup) / max(1, total - warmup))
-            return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
-
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(warmup, total, floor))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
 
 

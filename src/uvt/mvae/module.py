@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import lightning as L
@@ -10,6 +9,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from uvt.core.schedule import warmup_cosine
 from uvt.data.normalize import QuantileNormalizer
 from uvt.mvae.model import MVAE, kl_standard_normal
 
@@ -111,13 +111,8 @@ class MVAEModule(L.LightningModule):
         o = self.optim_cfg
         opt = torch.optim.Adam(self.parameters(), lr=o["lr"], weight_decay=o["weight_decay"])
         total = max(1, int(o["max_steps"]))
-        floor = o["min_lr"] / o["lr"]
-
-        def cosine(step: int) -> float:  # cosine from lr to min_lr over max_steps, then flat
-            p = min(1.0, step / total)
-            return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * p))
-
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine)
+        # no warm-up: a cosine from lr to min_lr over max_steps, then flat
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(0, total, o["min_lr"] / o["lr"]))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
 
     # --- targets ----------------------------------------------------------------------------

@@ -2,23 +2,13 @@
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
 
+from uvt.core.schedule import warmup_cosine
+
 DEFAULT_OPTIM = {"lr": 3e-4, "backbone_lr_scale": 1.0, "weight_decay": 0.0, "betas": (0.9, 0.95), "eps": 1e-8,
                  "warmup_steps": 100, "total_steps": None, "min_lr_ratio": 0.1}
-
-
-def warmup_cosine(warmup: int, total: int, min_ratio: float):
-    """Multiplier on the peak lr at optimiser step s (0-based)."""
-    def fn(step: int) -> float:
-        if step < warmup:
-            return (step + 1) / warmup
-        frac = min(1.0, (step - warmup) / max(1, total - warmup))
-        return min_ratio + (1.0 - min_ratio) * 0.5 * (1.0 + math.cos(math.pi * frac))
-    return fn
 
 
 def build_optimizer(backbone: nn.Module, rest: list[nn.Module], cfg: dict, total_steps: int):
