@@ -14,7 +14,9 @@ sees next), every step's frames only when they are recorded (``record_images``) 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -217,3 +219,15 @@ class Episode:
         if self.frames is not None:
             res.frames = np.stack(self.frames)
         return res
+
+
+def drive(ep: Episode, policy, execute_steps: int | None, check_chunk: Callable[[Any], np.ndarray]) -> Episode:
+    """The episode driver loop of every runner: reset the policy, then until ``ep`` is done ask it for a
+    chunk (``check_chunk`` validates the (1, k, d) reply, each runner with its own message) and execute
+    its first ``execute_steps`` actions (None: the whole chunk)."""
+    policy.reset()
+    while not ep.done:
+        chunk = check_chunk(policy.predict_action(policy_obs(ep.obs, ep.instruction)))
+        n = chunk.shape[1] if execute_steps is None else min(int(execute_steps), chunk.shape[1])
+        ep.execute(chunk[0, :n])
+    return ep

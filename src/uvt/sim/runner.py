@@ -14,7 +14,7 @@ import hashlib
 import numpy as np
 
 from uvt.core.protocols import require_policy
-from uvt.sim.episode import REASONS, Episode, EpisodeResult, policy_obs
+from uvt.sim.episode import REASONS, Episode, EpisodeResult, drive
 
 __all__ = ["REASONS", "EpisodeResult", "episode_seed", "expert_rng", "rollout"]
 
@@ -53,9 +53,4 @@ def rollout(env, policy, max_steps: int | None = None, execute_steps: int | None
     require_policy(policy)
     ep = Episode(env, max_steps=max_steps, seed=seed, init_state=init_state, wait_steps=wait_steps, record=record,
                  record_images=record_images, stop_on_success=stop_on_success)
-    policy.reset()
-    while not ep.done:
-        chunk = _check_chunk(policy.predict_action(policy_obs(ep.obs, ep.instruction)), env.action_dim)
-        n = chunk.shape[1] if execute_steps is None else min(execute_steps, chunk.shape[1])
-        ep.execute(chunk[0, :n])
-    return ep.result()
+    return drive(ep, policy, execute_steps, lambda chunk: _check_chunk(chunk, env.action_dim)).result()

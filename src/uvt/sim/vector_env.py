@@ -33,7 +33,7 @@ import numpy as np
 
 from uvt.core.protocols import require_policy
 from uvt.sim.env import DEFAULT_CAMERAS
-from uvt.sim.episode import Episode, policy_obs
+from uvt.sim.episode import Episode, drive
 from uvt.sim.runner import expert_rng
 
 
@@ -85,6 +85,13 @@ def _reply(ep: Episode) -> dict:
     else:
         out["obs"] = {"images": ep.obs["images"], "proprio": ep.obs["proprio"]}
     return out
+
+
+def _check_local_chunk(chunk) -> np.ndarray:
+    chunk = np.asarray(chunk)
+    if chunk.ndim != 3 or chunk.shape[0] != 1:
+        raise ValueError(f"local policy must return (1, k, d) chunks, got {chunk.shape}")
+    return chunk
 
 
 def _local_policy(spec: Any, env, seed: int):
@@ -160,14 +167,7 @@ class WorkerCore:
     def run_episode(self, req: EpisodeRequest) -> dict:
         ep = self.reset(req)
         policy = require_policy(_local_policy(req.local_policy, ep.env, int(req.seed)), "local policy")
-        policy.reset()
-        while not ep.done:
-            chunk = np.asarray(policy.predict_action(policy_obs(ep.obs, ep.instruction)))
-            if chunk.ndim != 3 or chunk.shape[0] != 1:
-                raise ValueError(f"local policy must return (1, k, d) chunks, got {chunk.shape}")
-            n = chunk.shape[1] if req.execute_steps is None else min(int(req.execute_steps), chunk.shape[1])
-            ep.execute(chunk[0, :n])
-        return _reply(ep)
+        return _reply(drive(ep, policy, req.execute_steps, _check_local_chunk))
 
     def close(self) -> None:
         for env in self.envs.values():
