@@ -67,9 +67,13 @@ def drop_key(d: dict, dotted: str) -> None:
     d.pop(leaf, None)
 
 
-def digest(payload: Any, length: int = 16) -> str:
-    """Hex SHA-256 of a JSON-stable rendering of ``payload``."""
-    blob = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str)
+def digest(payload: Any, length: int = 16, *, stable: bool = True) -> str:
+    """Hex SHA-256 of a JSON rendering of ``payload``: key-sorted and compact (``stable``), or as plain
+    ``json.dumps`` writes it (``stable=False``). The plain rendering is the one the keys of user-supplied
+    demos (HDF5 folders, LeRobot datasets: lists of file signatures) were made with; their cached demos
+    stages keep their keys only while it stays."""
+    blob = (json.dumps(payload, sort_keys=True, separators=(",", ":"), default=str) if stable
+            else json.dumps(payload, default=str))
     return hashlib.sha256(blob.encode()).hexdigest()[:length]
 
 

@@ -9,7 +9,6 @@ q01/q99 statistics once per set of files and caches them in a JSON file next to 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -21,6 +20,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from uvt.core.config import digest
 from uvt.core.fileio import write_json_atomic
 from uvt.data.demos import SPLITS, Demo, DemoSet
 from uvt.data.hdf5 import PART_SUFFIX, DemoFile, DemoFileError, split_demos
@@ -157,8 +157,8 @@ def _fingerprint(files: Sequence[Path], key_map: KeyMap) -> dict[str, Any]:
 
 
 def stats_cache_path(files: Sequence[Path], key_map: KeyMap) -> Path:
-    digest = hashlib.sha1(json.dumps(_fingerprint(files, key_map), sort_keys=True).encode()).hexdigest()[:12]
-    return Path(files[0]).parent / f"uvt_stats_{digest}.json"
+    # Not a stage key: a new name only costs one recomputation of the statistics.
+    return Path(files[0]).parent / f"uvt_stats_{digest(_fingerprint(files, key_map), 12)}.json"
 
 
 def compute_norm_stats(demos: Sequence[Demo]) -> dict[str, Any]:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
 import importlib.machinery
 import importlib.util
 import json
@@ -35,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from uvt.core.config import digest
 from uvt.data.demos import SPLITS, Demo, DemoSet
 from uvt.data.hdf5 import PART_SUFFIX, TMP_SUFFIX, demo_name, split_demos
 
@@ -361,7 +361,7 @@ def lerobot_demos_key(root: str | os.PathLike, feature_map: Any = None, cameras:
                       for p in _dataset_files(root)]
     if feature_map is not None or cameras is not None:
         sig.append(make_feature_map(feature_map, cameras).to_dict())
-    return hashlib.sha256(json.dumps(sig).encode()).hexdigest()[:16]
+    return digest(sig, stable=False)   # as these keys were always made: cached demos keep their keys
 
 
 # ---------------------------------------------------------------------------------------------------

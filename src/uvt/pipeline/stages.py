@@ -8,7 +8,6 @@ gamma never retrains the LAM or the MVAE because their keys do not see gamma.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import math
 from collections.abc import Mapping
@@ -16,7 +15,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from uvt.core.config import to_plain
+from uvt.core.config import digest, to_plain
 from uvt.pipeline.base import Stage, StageResult
 from uvt.pipeline.trainer import trainer_kwargs
 
@@ -43,7 +42,7 @@ def external_demos_key(demos_dir: str) -> str:
     if not files:
         raise FileNotFoundError(f"data.demos_dir={demos_dir!r} holds no *.hdf5 demo files")
     sig = [(f.name, f.stat().st_size, int(f.stat().st_mtime)) for f in files]
-    return hashlib.sha256(json.dumps(sig).encode()).hexdigest()[:16]
+    return digest(sig, stable=False)   # as these keys were always made: cached demos keep their keys
 
 
 def build_demos(cfg: DictConfig, out: Path) -> dict:
