@@ -8,7 +8,9 @@ and the videos under ``output_dir``. See docs/evaluation.md.
 """
 
 import hydra
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
+
+from uvt.core.config import to_plain
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval_main")
@@ -18,7 +20,7 @@ def main(cfg: DictConfig) -> None:
     from uvt.eval.runner import evaluate_checkpoint
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    eval_cfg = OmegaConf.to_container(cfg.eval, resolve=True)
+    eval_cfg = to_plain(cfg.eval)
     if not eval_cfg.get("enabled", True):
         raise SystemExit("eval=none disables evaluation; pick eval=standard, perturbed or smoke")
     if cfg.policy == "remote":

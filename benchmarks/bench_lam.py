@@ -26,6 +26,7 @@ import torch
 from omegaconf import OmegaConf
 from torch.utils.data import DataLoader
 
+from uvt.core.config import to_plain
 from uvt.lam import extract_codes
 from uvt.lam.module import LAMModule
 from uvt.lam.toy import MovingSquareDataset
@@ -62,7 +63,7 @@ class StepTimer(L.Callback):
 def lam_config(name: str, image_size: int, frame_gap: int) -> dict:
     composed = OmegaConf.merge({"data": {"image_size": image_size, "frame_gap": frame_gap}},
                                {"lam": OmegaConf.load(CONF / f"{name}.yaml")})
-    return OmegaConf.to_container(composed.lam, resolve=True)
+    return to_plain(composed.lam)
 
 
 def bench(name: str, ds, args) -> dict:

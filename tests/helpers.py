@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from uvt.core.config import to_plain
+
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 # Launcher variables of an outer distributed job: a test's train.py must not think it is a rank of one.
@@ -26,7 +28,7 @@ def compose(overrides: Sequence[str] = (), *, hydra: bool = False, plain: bool =
 
     with initialize_config_dir(str(CONF), version_base="1.3"):
         cfg = hydra_compose("train", overrides=list(overrides), return_hydra_config=hydra)
-    return OmegaConf.create(OmegaConf.to_container(cfg, resolve=False)) if plain else cfg
+    return OmegaConf.create(to_plain(cfg, resolve=False)) if plain else cfg
 
 
 def train_env(cache: Path | None = None, **extra: str) -> dict[str, str]:
@@ -126,3 +128,55 @@ def write_libero_file(path: Path, lengths, *, rng, combined: bool = True, separa
                 o.create_dataset("ee_pos", data=d["pos"])
                 o.create_dataset("ee_ori", data=aa)
     return demos
+
+
+# --- tiny policies --------------------------------------------------------------------------------------
+
+def conf(group: str, name: str) -> dict:
+    """``conf/<group>/<name>.yaml`` as a plain dict."""
+    import yaml
+
+    return yaml.safe_load((CONF / group / f"{name}.yaml").read_text())
+
+
+def micro_backbone(name: str = "tiny_qwen", image_size: int = 32) -> dict:
+    """A tiny backbone config shrunk further, so tests stay fast on the same code path (``image_size``:
+    its vision tower's, which the policy's frames are resized to)."""
+    cfg = conf("backbone", name)
+    cfg["vision"].update(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
+                         image_size=image_size, patch_size=16)
+    cfg["text"].update(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
+                       num_key_value_heads=1)
+    if name == "tiny_paligemma":
+        cfg["text"]["head_dim"] = 16
+    return cfg
+
+
+def micro_head(name: str = "regression") -> dict:
+    cfg = conf("head", name)
+    cfg.update(width=32, heads=2)
+    if name == "regression":
+        cfg.update(num_queries=4, num_latents=4)
+    else:
+        cfg["depth"] = 2
+    return cfg
+
+
+def tiny_policy(target: str | dict = "action", *, backbone: str = "tiny_qwen", head: str = "regression",
+                image_size: int = 32, vision_size: int = 32, **build_kw):
+    """The one test policy builder: ``uvt.policy.build_policy`` with the micro backbone and head and
+    ``conf/target/<target>.yaml`` (or a target dict), taking ``image_size`` px frames; ``build_kw`` are
+    build_policy's other arguments."""
+    from uvt.policy import build_policy
+
+    tgt = conf("target", target) if isinstance(target, str) else target
+    return build_policy(micro_backbone(backbone, vision_size), micro_head(head), tgt, image_size=image_size,
+                        **build_kw)
+
+
+def save_policy_ckpt(policy, path: Path) -> Path:
+    """A VLAModule checkpoint of ``policy`` (hyperparameters and weights, what load_policy reads)."""
+    import torch
+
+    torch.save({"hyper_parameters": dict(policy.hparams), "state_dict": policy.state_dict()}, path)
+    return path

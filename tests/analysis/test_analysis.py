@@ -459,29 +459,17 @@ def test_smoothness_notebook_runs_the_demo_part_and_requires_a_policy_stage(run,
                for c in nb.cells if c.cell_type == "code" for o in c.outputs)
 
 
-def _conf(group: str, name: str) -> dict:
-    import yaml
-
-    return yaml.safe_load((ROOT / "conf" / group / f"{name}.yaml").read_text())
-
-
 def write_policy(out: Path, run_dir: Path) -> Path:
     """An untrained micro UVT policy (tiny_qwen at test width), saved as a VLAModule checkpoint."""
+    from helpers import save_policy_ckpt, tiny_policy
     from uvt.mvae.artifact import load_artifact
-    from uvt.policy import build_policy
 
-    bb = _conf("backbone", "tiny_qwen")
-    bb["vision"].update(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
-                        image_size=IMG, patch_size=16)
-    bb["text"].update(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
-                      num_key_value_heads=1)
-    head = {**_conf("head", "regression"), "width": 32, "heads": 2, "num_queries": 4, "num_latents": 4}
     art = load_artifact(aio.stage_path(run_dir, "mvae"))
-    m = build_policy(bb, head, _conf("target", "uvt"), action_stats=art.action_stats,
-                     proprio_stats={"q01": [-1.0] * 9, "q99": [20.0] * 9}, chunk=K, action_dim=D, proprio_dim=9,
-                     num_views=2, image_size=IMG, instructions=[f"do the {t}" for t in TASKS], mvae_artifact=art)
+    m = tiny_policy("uvt", image_size=IMG, action_stats=art.action_stats,
+                    proprio_stats={"q01": [-1.0] * 9, "q99": [20.0] * 9}, chunk=K, action_dim=D, proprio_dim=9,
+                    num_views=2, instructions=[f"do the {t}" for t in TASKS], mvae_artifact=art)
     out.mkdir(parents=True)
-    torch.save({"hyper_parameters": dict(m.hparams), "state_dict": m.state_dict()}, out / "policy.ckpt")
+    save_policy_ckpt(m, out / "policy.ckpt")
     return out
 
 

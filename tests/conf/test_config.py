@@ -5,6 +5,7 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from helpers import CONF, compose
+from uvt.core.config import to_plain
 
 
 def compose_h(overrides):
@@ -21,7 +22,7 @@ def _options(group):
 
 @pytest.mark.parametrize("group", GROUPS)
 def test_every_group_option_composes(group):
-    defaults = OmegaConf.to_container(OmegaConf.load(CONF / "train.yaml").defaults)
+    defaults = to_plain(OmegaConf.load(CONF / "train.yaml").defaults, resolve=False)
     in_defaults = any(isinstance(d, dict) and group in d for d in defaults)
     for option in _options(group):
         cfg = compose_h([f"{group}={option}" if in_defaults else f"+{group}={option}"])

@@ -286,27 +286,12 @@ def test_hung_worker_episode_is_a_worker_timeout():
 def test_eval_command_on_a_saved_checkpoint(tmp_path):
     """python eval.py on a micro VLAModule checkpoint: results table and video written; a wrong
     image size fails naming the fix."""
-    import torch
-    import yaml
+    from helpers import save_policy_ckpt, tiny_policy
 
-    from uvt.policy import build_policy
-
-    def conf(group, name):
-        return yaml.safe_load((ROOT / "conf" / group / f"{name}.yaml").read_text())
-
-    bb = conf("backbone", "tiny_qwen")
-    bb["vision"].update(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
-                        image_size=IMG, patch_size=16)
-    bb["text"].update(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
-                      num_key_value_heads=1)
-    head = conf("head", "regression")
-    head.update(width=32, heads=2, num_queries=4, num_latents=4)
     stats = {"q01": [-1.0] * 7, "q99": [1.0] * 7}
-    m = build_policy(bb, head, conf("target", "action"), action_stats=stats,
-                     proprio_stats={"q01": [-1.0] * 9, "q99": [1.0] * 9}, chunk=4, action_dim=7, proprio_dim=9,
-                     num_views=2, image_size=IMG, instructions=[get_task("Lift").instruction])
-    ckpt = tmp_path / "policy.ckpt"
-    torch.save({"hyper_parameters": dict(m.hparams), "state_dict": m.state_dict()}, ckpt)
+    m = tiny_policy("action", image_size=IMG, action_stats=stats, proprio_stats={"q01": [-1.0] * 9, "q99": [1.0] * 9},
+                    chunk=4, action_dim=7, proprio_dim=9, num_views=2, instructions=[get_task("Lift").instruction])
+    ckpt = save_policy_ckpt(m, tmp_path / "policy.ckpt")
     out = tmp_path / "eval"
     cmd = [sys.executable, str(ROOT / "eval.py"), f"ckpt_path={ckpt}", "eval=smoke", f"output_dir={out}",
            "eval.max_steps=8", "eval.progress=false"]

@@ -14,6 +14,7 @@ import torch
 from omegaconf import OmegaConf
 from torch.utils.data import DataLoader
 
+from uvt.core.config import to_plain
 from uvt.lam import (
     build_lam,
     check_codes_match,
@@ -201,7 +202,7 @@ def test_128px_trains_one_step(kind):
 # -- configs ------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name,cls,n,k", [("univla_like", "FeatureLAM", 4, 16), ("villax_like", "PixelLAM", 4, 32)])
 def test_configs_build_the_specified_lams(name, cls, n, k):
-    c = OmegaConf.to_container(OmegaConf.load(CONF / f"{name}.yaml"), resolve=True)
+    c = to_plain(OmegaConf.load(CONF / f"{name}.yaml"))
     assert c["name"] == name and c["frame_gap"] == 8 and c["model"]["image_size"] == 64
     lam = build_lam(c)
     assert type(lam).__name__ == cls and (lam.num_tokens, lam.codebook_size) == (n, k)
@@ -276,7 +277,7 @@ def test_shipped_configs_codes_predict_actions_better_than_shuffled(name, tmp_pa
     """The shipped configs (at the toy's 32 px and k=4) on the toy data: codes carry the motion."""
     composed = OmegaConf.merge({"data": {"image_size": SIZE, "frame_gap": GAP}},
                                {"lam": OmegaConf.load(CONF / f"{name}.yaml")})
-    c = OmegaConf.to_container(composed.lam, resolve=True)
+    c = to_plain(composed.lam)
     c["metrics"].update(max_samples=2048)
     train, _ = loaders(num_demos=32, batch_size=32)
     _, m = train_lam(c, train, DataLoader(toy(12, 100), batch_size=64), max_steps=1500, out_dir=tmp_path,

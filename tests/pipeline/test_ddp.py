@@ -90,7 +90,7 @@ MVAE_SCRIPT = textwrap.dedent('''
 
     torch.set_num_threads(1)
     out, root = Path(sys.argv[1]), Path(sys.argv[2])
-    conf = OmegaConf.to_container(OmegaConf.load(root / "conf" / "mvae" / "release.yaml"))
+    conf = to_plain(OmegaConf.load(root / "conf" / "mvae" / "release.yaml"), resolve=False)
     pairs = synthetic_pairs(num_demos=16, steps=20, seed=0)
     train, val = pairs.split_by_demo(0.25, 0)
     stats = {k: v.tolist() for k, v in quantile_stats(train.actions).items()}

@@ -18,6 +18,7 @@ from lightning.pytorch.demos.boring_classes import BoringModel
 from omegaconf import OmegaConf
 
 from uvt.core import progress as PG
+from uvt.core.config import to_plain
 from uvt.pipeline import loggers as LG
 
 pytestmark = pytest.mark.filterwarnings(r"ignore:.*isinstance\(treespec, LeafSpec\)")  # Lightning 2.6 on torch 2.13
@@ -128,7 +129,7 @@ def test_logger_group_composes_csv_by_default_and_wandb_on_top():
         csv_cfg = compose("train")
         wandb_cfg = compose("train", overrides=["logger=wandb"])
     assert LG.logger_config(csv_cfg) == LG.DEFAULTS         # conf/logger/csv.yaml == the code defaults
-    node = OmegaConf.to_container(wandb_cfg.logger)         # unresolved: sweep_dir needs a Hydra run
+    node = to_plain(wandb_cfg.logger, resolve=False)         # unresolved: sweep_dir needs a Hydra run
     assert node["name"] == "wandb" and node["log_every_n_steps"] == LG.DEFAULTS["log_every_n_steps"]
     assert node["wandb"]["mode"] is None and node["wandb"]["project"] == "uvt"
     assert node["wandb"]["sweep_dir"] == "${hydra:sweep.dir}"

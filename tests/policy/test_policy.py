@@ -3,21 +3,19 @@
 from __future__ import annotations
 
 import copy
-from pathlib import Path
 
 import lightning as L
 import numpy as np
 import pytest
 import torch
-import yaml
 
+from helpers import conf, micro_backbone, micro_head
 from uvt.mvae.artifact import MVAEArtifact
 from uvt.mvae.model import MVAE
 from uvt.policy import build_policy, load_policy
 from uvt.policy.optim import build_optimizer
 from uvt.policy.targets.base import masked_mean
 
-CONF = Path(__file__).resolve().parents[2] / "conf"
 B, K, D, P, N_TOK, CB, IMG = 4, 8, 7, 9, 4, 16, 32
 INSTR = ["pick up the red cube", "open the top drawer", "put the bowl on the plate", "pick up the red cube"]
 # Non-trivial robot-unit ranges, so a prediction left in normalised units would be caught.
@@ -25,32 +23,6 @@ ACTION_STATS = {"q01": [-0.5 - 0.1 * i for i in range(D)], "q99": [0.5 + 0.3 * i
 PROPRIO_STATS = {"q01": [-1.0] * P, "q99": [2.0] * P}
 COMBOS = [(b, h, t) for b in ("tiny_paligemma", "tiny_qwen") for h in ("regression", "flow_matching")
           for t in ("action", "two_head", "uvt")]
-
-
-def conf(group: str, name: str) -> dict:
-    return yaml.safe_load((CONF / group / f"{name}.yaml").read_text())
-
-
-def micro_backbone(name: str) -> dict:
-    """The tiny configs shrunk further so the fast suite stays fast (same code path)."""
-    cfg = conf("backbone", name)
-    cfg["vision"].update(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
-                         image_size=IMG, patch_size=16)
-    cfg["text"].update(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
-                       num_key_value_heads=1)
-    if name == "tiny_paligemma":
-        cfg["text"]["head_dim"] = 16
-    return cfg
-
-
-def micro_head(name: str) -> dict:
-    cfg = conf("head", name)
-    cfg.update(width=32, heads=2)
-    if name == "regression":
-        cfg.update(num_queries=4, num_latents=4)
-    else:
-        cfg["depth"] = 2
-    return cfg
 
 
 def make_batch(seed: int = 0, b: int = B, image: int = IMG) -> dict:

@@ -2,22 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import lightning as L
 import numpy as np
 import torch
-import yaml
 
-from helpers import write_task_file
+from helpers import tiny_policy, write_task_file
 from uvt.data.datamodule import DemoDataModule
-from uvt.policy import build_policy, load_policy
-
-CONF = Path(__file__).resolve().parents[2] / "conf"
-
-
-def conf(group, name):
-    return yaml.safe_load((CONF / group / f"{name}.yaml").read_text())
+from uvt.policy import load_policy
 
 
 def test_policy_fits_datamodule_batches_and_acts(tmp_path):
@@ -29,14 +20,10 @@ def test_policy_fits_datamodule_batches_and_acts(tmp_path):
     dm.setup("fit")
     image = dm.train_dataset[0]["images"].shape[-1]
 
-    bb = conf("backbone", "tiny_qwen")
-    bb["vision"].update(hidden_size=32, intermediate_size=64, num_hidden_layers=1, image_size=32)
-    bb["text"].update(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2)
-    head = {**conf("head", "flow_matching"), "width": 32, "heads": 2, "depth": 2}
-    policy = build_policy(bb, head, conf("target", "action"), action_stats=dm.norm_stats["action"],
-                          proprio_stats=dm.norm_stats["proprio"], chunk=4, action_dim=dm.action_dim,
-                          proprio_dim=dm.proprio_dim, num_views=2, image_size=image, instructions=dm.instructions,
-                          optim_cfg={"warmup_steps": 1}, seed=0)
+    policy = tiny_policy("action", head="flow_matching", image_size=image, action_stats=dm.norm_stats["action"],
+                         proprio_stats=dm.norm_stats["proprio"], chunk=4, action_dim=dm.action_dim,
+                         proprio_dim=dm.proprio_dim, num_views=2, instructions=dm.instructions,
+                         optim_cfg={"warmup_steps": 1}, seed=0)
     L.seed_everything(0, verbose=False)
     trainer = L.Trainer(max_steps=3, limit_val_batches=2, val_check_interval=3, logger=False,
                         enable_progress_bar=False, enable_model_summary=False, accelerator="cpu",

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
+from uvt.core.config import to_plain
 from uvt.sim.env import make_env
 from uvt.sim.perturb import (
     HELD_OUT_TEMPLATES,
@@ -149,7 +150,7 @@ def test_every_config_file_builds_its_kind():
     files = sorted(CONF.glob("*.yaml"))
     assert {f.stem for f in files} == set(KINDS)
     for f in files:
-        pert = build_perturbation(OmegaConf.to_container(OmegaConf.load(f)))
+        pert = build_perturbation(to_plain(OmegaConf.load(f), resolve=False))
         assert pert.kind == f.stem and 0.0 <= pert.strength <= 1.0
 
 

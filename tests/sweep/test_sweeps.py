@@ -183,7 +183,7 @@ def test_launchers_compose_without_slurm():
     assert ln._target_.endswith("SlurmLauncher")
     assert (ln.gpus_per_node, ln.tasks_per_node, ln.nodes) == (1, 1, 1)          # one single-GPU job per point
     assert ln.timeout_min > 60 and ln.array_parallelism >= 1 and ln.max_num_timeout >= 1
-    assert OmegaConf.to_container(ln)["submitit_folder"] == "${hydra.sweep.dir}/.submitit/%j"   # inside the sweep
+    assert CC.to_plain(ln, resolve=False)["submitit_folder"] == "${hydra.sweep.dir}/.submitit/%j"   # inside the sweep
     assert slurm.hydra.callbacks.uvt_sweep._target_ == "uvt.sweep.summary.SweepCallback"
 
 

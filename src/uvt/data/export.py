@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from uvt.core.config import to_plain
 from uvt.core.fileio import fsync_tree, swap_dir, write_text_atomic
 from uvt.data.dataset import find_demo_files
 from uvt.data.hdf5 import PART_SUFFIX, TMP_SUFFIX, DemoFile, DemoFileError
@@ -244,13 +245,12 @@ def _write_episodes(api, ds, files: list[DemoFile], part: Path, repo_id: str, ca
 
 def main(argv: Sequence[str] | None = None) -> ExportSummary:
     from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
 
     overrides = list(sys.argv[1:] if argv is None else argv)
     if not (CONF_DIR / "export.yaml").exists():
         raise FileNotFoundError(f"{CONF_DIR / 'export.yaml'} not found (run from a source checkout)")
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = OmegaConf.to_container(compose(config_name="export", overrides=overrides), resolve=True)
+        cfg = to_plain(compose(config_name="export", overrides=overrides))
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if cfg["format"] not in FORMATS:
         raise ValueError(f"format={cfg['format']!r}; valid: {list(FORMATS)}")

@@ -8,7 +8,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import hydra
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
+
+from uvt.core.config import to_plain
 
 CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 
@@ -24,7 +26,7 @@ def main(cfg: DictConfig) -> None:
         torch.set_num_threads(int(cfg.num_threads))
     from uvt.serve.server import serve_checkpoint
 
-    c = OmegaConf.to_container(cfg, resolve=True)
+    c = to_plain(cfg)
     server = serve_checkpoint(c["ckpt_path"], device=c["device"], host=c["host"], port=c["port"],
                               cameras=c["cameras"], keys=c["keys"], default_prompt=c["default_prompt"],
                               instructions=c["instructions"], max_queue=c["max_queue"], max_batch=c["max_batch"],

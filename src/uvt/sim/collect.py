@@ -373,6 +373,8 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
+    from uvt.core.config import to_plain
+
     overrides = list(sys.argv[1:] if argv is None else argv)
     if not (CONF_DIR / "collect.yaml").exists():
         raise FileNotFoundError(f"{CONF_DIR / 'collect.yaml'} not found (run from a source checkout)")
@@ -380,7 +382,7 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
         cfg = compose(config_name="collect", overrides=overrides)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     print(OmegaConf.to_yaml(cfg.data), end="")
-    paths = collect_data(OmegaConf.to_container(cfg.data, resolve=True), cfg.out_dir, progress=cfg.progress)
+    paths = collect_data(to_plain(cfg.data), cfg.out_dir, progress=cfg.progress)
     for p in paths:
         print(p)
     return paths

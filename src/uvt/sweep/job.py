@@ -16,7 +16,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from uvt.core.config import config_hash, job_config
+from uvt.core.config import config_hash, job_config, to_plain
 from uvt.core.fileio import write_text_atomic
 from uvt.core.machine import machine_info
 from uvt.core.runfiles import METRICS_FILE, STATUS_FILE, forget_resumes, read_resumes, read_status
@@ -106,7 +106,7 @@ def run_job(cfg: DictConfig, runner: Callable[[DictConfig], dict] | None = None)
     """One job (a single run or one point of a multirun): checks, dry run, skip, status, then
     ``runner(cfg)`` (default ``uvt.pipeline.run``). Returns the run's summary, or the value of
     ``cfg.objective`` when one is set (for optimising sweepers such as Optuna)."""
-    cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))   # plain values from here on
+    cfg = OmegaConf.create(to_plain(cfg))   # plain values from here on
     run_dir = Path(cfg.paths.run_dir)
     job = JobInfo.from_hydra(run_dir)
     cfg_hash = config_hash(cfg)
