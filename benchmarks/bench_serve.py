@@ -6,7 +6,8 @@
    policy's size and with ``--image`` px frames the server resizes (LIBERO sends 224).
 2. Load: N concurrent clients for ``--duration`` s each level (the loop stops by itself), each
    sending its own observations and checking every reply against the in-process actions for them
-   (a lost or mixed-up reply is counted); requests/s, p50/p99, busy refusals. Then the same with
+   (a lost or mixed-up reply is counted); each request carries a noise seed (``uvt/seed``), so a
+   sampling (flow) policy's replies are checkable too; requests/s, p50/p99, busy refusals. Then the same with
    ``merge_requests=true``, and an overload run (``--overload-clients`` against ``max_queue=
    --overload-queue``) that shows the refusals.
 
@@ -106,6 +107,23 @@ def as_batch(obs: dict, size: int) -> dict:
             "proprio": np.asarray(obs["observation/state"], np.float32)[None], "instruction": [obs["prompt"]]}
 
 
+def seed_of(client: int, i: int) -> int:
+    """The noise seed of client ``client``'s observation ``i`` (the same seed, the same flow sample)."""
+    return 1000 * client + i
+
+
+def expected(policy, obs: dict, size: int, seed: int) -> np.ndarray:
+    """In-process actions for one observation whose noise is pinned by ``seed``, as the server draws it
+    (``VLAModule.draw_noise`` from a generator of the seed; None for a deterministic head)."""
+    import torch
+
+    with torch.inference_mode():
+        noise = policy.draw_noise(1, policy.noise_generator(seed))
+        batch = as_batch(obs, size)
+        out = policy.predict_action(batch) if noise is None else policy.predict_action(batch, noise=noise)
+    return out[0]
+
+
 def latency(policy, port: int, obs_by_size: dict, size: int, rounds: int, per_round: int) -> dict:
     """Interleaved rounds: in-process predict_action, then the server with each image size."""
     import torch
@@ -147,6 +165,8 @@ def load(port: int, clients: int, duration_s: float, obs: list[list[dict]], want
     """``clients`` threads, each its own connection and observations, for ``duration_s``."""
     from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
+    from uvt.serve.protocol import SEED_KEY
+
     lat, busy, wrong, errors = [], [0], [0], []
     lock = threading.Lock()
     conns = [WebsocketClientPolicy("127.0.0.1", port) for _ in range(clients)]
@@ -160,7 +180,7 @@ def load(port: int, clients: int, duration_s: float, obs: list[list[dict]], want
             i = n % len(obs[c])
             t = time.perf_counter()
             try:
-                a = conns[c].infer(obs[c][i])["actions"]
+                a = conns[c].infer({**obs[c][i], SEED_KEY: seed_of(c, i)})["actions"]
             except RuntimeError as e:
                 if "busy:" in str(e):                 # refused, not run: back off a little and retry
                     with lock:
@@ -221,8 +241,7 @@ def main() -> None:
     levels = [int(x) for x in args.clients.split(",")]
     nmax = max(levels + [args.overload_clients])
     obs = [observations(rng, 4, args.image, p) for _ in range(nmax)]   # each client its own 4 observations
-    with torch.inference_mode():
-        want = [[policy.predict_action(as_batch(o, size))[0] for o in row] for row in obs]
+    want = [[expected(policy, o, size, seed_of(c, i)) for i, o in enumerate(row)] for c, row in enumerate(obs)]
     print(f"policy {ckpt.name}: {policy.chunk} x {policy.action_dim} actions, {size} px, {args.threads} torch "
           f"thread(s), {args.device}; {torch.__version__}")
 

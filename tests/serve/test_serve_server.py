@@ -17,7 +17,7 @@ from serve_helpers import ACTION_STATS, IMG, INSTR, D, K, P, as_policy_obs, open
 from websockets.sync.client import connect
 
 from uvt.serve import PolicyServer, RemotePolicy, RemotePolicyError
-from uvt.serve.protocol import pack, unpack
+from uvt.serve.protocol import RESET_KEY, SEED_KEY, pack, unpack
 
 
 class Slow:
@@ -79,6 +79,9 @@ BAD = {
     "chw image": (lambda o: o.update({"observation/wrist_image": np.zeros((3, 64, 64), np.uint8)}),
                   "got shape (3, 64, 64)"),
     "state dim": (lambda o: o.update({"observation/state": np.zeros(P + 1)}), "got (10,)"),
+    "negative seed": (lambda o: o.update({SEED_KEY: -1}), "'uvt/seed' must be an int in [0, 2**63), got -1"),
+    "bool seed": (lambda o: o.update({SEED_KEY: True}), "'uvt/seed' must be an int"),
+    "string seed": (lambda o: o.update({SEED_KEY: "7"}), "'uvt/seed' must be an int"),
 }
 
 
@@ -254,6 +257,107 @@ def test_flow_policy_each_connection_has_its_own_noise_stream():
         np.testing.assert_allclose(y, x, atol=1e-6)
         np.testing.assert_allclose(z, x, atol=1e-6)
     np.testing.assert_allclose(again, local[0], atol=1e-6)
+
+
+class SlowFlow(Slow):
+    """Slow, for a policy whose noise the server pins (predict_action takes noise=)."""
+
+    def predict_action(self, obs, **kw):
+        self.calls.append(len(obs["proprio"]))
+        time.sleep(self.delay_s)
+        return self.policy.predict_action(obs, **kw)
+
+
+def pinned(policy, obs: dict, seed: int, draws: int = 1) -> np.ndarray:
+    """In-process actions for ``obs`` whose noise is draw ``draws`` of a stream seeded with ``seed``."""
+    gen = policy.noise_generator(seed)
+    for _ in range(draws):
+        noise = policy.draw_noise(1, gen)
+    return policy.predict_action(as_policy_obs(obs), noise=noise)[0]
+
+
+def test_a_request_seed_gives_the_same_flow_actions_in_every_serving():
+    flow = tiny_policy("flow_matching", seed=1)
+    rng = np.random.default_rng(11)
+    obs = openpi_obs(rng)
+    got = []
+    for _ in range(2):                                      # two servings of the policy, one request each
+        with PolicyServer(flow, port=0) as s:
+            client = WebsocketClientPolicy("127.0.0.1", s.port)
+            assert client.get_server_metadata()["seed_key"] == SEED_KEY
+            client.infer(obs)                               # an unpinned request first: it changes nothing
+            got.append([client.infer({**obs, SEED_KEY: 7})["actions"], client.infer({**obs, SEED_KEY: 8})["actions"]])
+    np.testing.assert_array_equal(got[0][0], got[1][0])
+    np.testing.assert_array_equal(got[0][1], got[1][1])
+    assert not np.allclose(got[0][0], got[0][1])            # another seed, another sample
+    np.testing.assert_allclose(got[0][0], pinned(flow, obs, 7), atol=1e-6)
+    # a seed pins what the policy samples right after a reset: the same as an in-process policy of that seed
+    flow.reset()
+    np.testing.assert_allclose(pinned(flow, obs, 1), flow.predict_action(as_policy_obs(obs))[0], atol=0)
+
+
+def test_pinned_flow_actions_are_each_clients_own_under_merge_requests():
+    flow = tiny_policy("flow_matching", seed=1)
+    slow = SlowFlow(flow, 0.4)
+    rng = np.random.default_rng(12)
+    obs = [openpi_obs(rng, prompt=INSTR[i % 3]) for i in range(4)]
+    with PolicyServer(slow, port=0, merge_requests=True, max_batch=8) as s:
+        socks = [connect(s.url, max_size=None) for _ in obs]
+        for ws in socks:
+            ws.recv()
+        for ws, seed in zip(socks[2:], (21, 22)):            # two connections pinned by a seeded reset
+            ws.send(pack({RESET_KEY: True, SEED_KEY: seed}))
+            assert unpack(ws.recv(timeout=30)) == {"reset": True}
+        want = []
+        for rnd in range(2):
+            for j, (ws, o) in enumerate(zip(socks, obs)):
+                ws.send(pack({**o, SEED_KEY: 10 + j} if j < 2 else o))   # two with a request seed
+            replies = [unpack(ws.recv(timeout=30))["actions"] for ws in socks]
+            want = [pinned(flow, obs[0], 10), pinned(flow, obs[1], 11),
+                    pinned(flow, obs[2], 21, draws=rnd + 1), pinned(flow, obs[3], 22, draws=rnd + 1)]
+            for r, w in zip(replies, want):
+                np.testing.assert_allclose(r, w, atol=1e-5)
+        assert len(slow.calls) < 2 * len(obs) and sum(slow.calls) == 2 * len(obs)   # they were merged
+        for ws in socks:
+            ws.close()
+
+
+def test_a_seed_for_a_policy_that_cannot_pin_noise_is_refused(policy):
+    class Plain:                                           # a ServedPolicy without noise_generator / draw_noise
+        chunk, action_dim, proprio_dim, num_views, image_hw = K, D, P, 2, (IMG, IMG)
+
+        def reset(self):
+            pass
+
+        def predict_action(self, obs):
+            return policy.predict_action(obs)
+
+    with PolicyServer(Plain(), port=0) as s:
+        client = WebsocketClientPolicy("127.0.0.1", s.port)
+        assert client.get_server_metadata()["seed_key"] is None
+        obs = openpi_obs(np.random.default_rng(13))
+        with pytest.raises(RuntimeError, match="bad_request: 'uvt/seed': this server's Plain cannot pin its noise"):
+            client.infer({**obs, SEED_KEY: 1})
+        np.testing.assert_allclose(client.infer(obs)["actions"], expected(policy, obs), atol=1e-6)
+
+
+def test_bench_serve_check_finds_no_wrong_replies_for_a_flow_policy():
+    import importlib.util
+
+    from helpers import ROOT
+
+    spec = importlib.util.spec_from_file_location("bench_serve", ROOT / "benchmarks" / "bench_serve.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    flow = tiny_policy("flow_matching", seed=1)
+    rng = np.random.default_rng(14)
+    obs = [bench.observations(rng, 3, 48, P) for _ in range(2)]      # 48 px: the server resizes
+    want = [[bench.expected(flow, o, IMG, bench.seed_of(c, i)) for i, o in enumerate(row)] for c, row in enumerate(obs)]
+    for merge in (False, True):
+        with PolicyServer(flow, port=0, merge_requests=merge) as s:
+            r = bench.load(s.port, 2, 1.5, obs, want, 1e-4 if merge else 1e-5)
+        assert r["served"] > 0 and r["errors"] == 0, r
+        assert r["wrong_replies"] == 0, r
 
 
 def test_remote_policy_retries_when_the_server_is_busy(policy):

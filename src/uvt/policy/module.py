@@ -175,10 +175,24 @@ class VLAModule(L.LightningModule):
         """Restart the sampling noise stream, so an episode's actions depend only on its observations."""
         self._generator = None
 
+    def noise_generator(self, seed: int | None = None) -> torch.Generator:
+        """A fresh sampling-noise stream on the module's device, seeded with ``seed`` (default: the policy's
+        seed, the stream ``predict_action`` draws from after ``reset()``)."""
+        return torch.Generator(device=self.device).manual_seed(self.seed if seed is None else int(seed))
+
+    def draw_noise(self, batch: int, generator: torch.Generator) -> Tensor | None:
+        """The initial noise ``predict_action`` draws from ``generator`` for ``batch`` observations (None for
+        a deterministic head). Passed back as ``predict_action(obs, noise=...)``, it pins the sample: the
+        policy server draws each client's noise this way, so merged requests keep their own."""
+        if self.head.kind != "flow":
+            return None
+        return self.head.draw_noise(int(batch), generator, generator.device)
+
     @torch.no_grad()
-    def predict_action(self, obs: dict) -> np.ndarray:
+    def predict_action(self, obs: dict, noise: Tensor | None = None) -> np.ndarray:
         """obs: images uint8 (B, V, 3, H, W), proprio (B, P) robot units, instruction list[str]
-        -> action chunks (B, k, d) float32 in robot units."""
+        -> action chunks (B, k, d) float32 in robot units. ``noise`` (``draw_noise``): a flow head's initial
+        noise, instead of the next draw from the policy's own stream (which it leaves as it is)."""
         for k in ("images", "proprio", "instruction"):
             if k not in obs:
                 raise KeyError(f"obs needs key {k!r} (images, proprio, instruction)")
@@ -188,8 +202,13 @@ class VLAModule(L.LightningModule):
         proprio = _tensor(obs["proprio"]).float().to(self.device)
         instruction = list(obs["instruction"])
         feats = self.encode(images, proprio, instruction)
-        if self._generator is None or self._generator.device != images.device:
-            self._generator = torch.Generator(device=images.device).manual_seed(self.seed)
-        pred = self.target.predict(self.head, feats, self._generator)
+        if noise is not None:
+            if self.head.kind != "flow":
+                raise ValueError(f"noise= pins a flow head's sample; this policy's {self.head.kind} head draws none")
+            pred = self.target.predict(self.head, feats, None, noise)
+        else:
+            if self._generator is None or self._generator.device != images.device:
+                self._generator = torch.Generator(device=images.device).manual_seed(self.seed)
+            pred = self.target.predict(self.head, feats, self._generator)
         return self.action_norm.unnormalize(pred.float()).cpu().numpy()
 

@@ -5,8 +5,8 @@ It has the evaluator's policy protocol (``reset()``, ``predict_action(obs) -> (B
 the server's metadata. B observations travel as ONE batched request (the uvt extension of the
 openpi protocol: a leading batch axis on every array, a list of prompts), so the server makes the
 same ``predict_action`` call on the same batch as an in-process evaluation: the same actions, also
-for a sampling policy (the connection has its own noise stream, restarted by ``reset()``), and one
-round trip per evaluation step instead of B. No torch import here.
+for a sampling policy (the connection has its own noise stream, restarted by ``reset()``; ``reset(seed)``
+pins it, merged requests included), and one round trip per evaluation step instead of B. No torch import here.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from typing import Any, Self
 
 import numpy as np
 
-from uvt.serve.protocol import BUSY, RESET_KEY, error_kind, pack, unpack
+from uvt.serve.protocol import BUSY, RESET_KEY, SEED_KEY, error_kind, pack, unpack
 
 
 class RemotePolicyError(RuntimeError):
@@ -89,9 +89,13 @@ class RemotePolicy:
             time.sleep(wait)   # the server's queue was full: it did not run the request
             wait = min(2 * wait, 1.0)
 
-    def reset(self) -> None:
-        """Restart this connection's sampling-noise stream (as ``VLAModule.reset``)."""
-        reply = self._call({RESET_KEY: True})
+    def reset(self, seed: int | None = None) -> None:
+        """Restart this connection's sampling-noise stream (as ``VLAModule.reset``); with ``seed``, from that
+        seed, and pinned: the server then draws this connection's noise apart from other clients' also
+        when it merges requests, so a flow policy's actions equal those of an in-process policy whose
+        ``seed`` is ``seed``, just reset."""
+        request = {RESET_KEY: True} if seed is None else {RESET_KEY: True, SEED_KEY: int(seed)}
+        reply = self._call(request)
         if reply != {"reset": True}:
             raise RemotePolicyError(f"{self.url}: unexpected reply to a reset: {reply!r}")
 

@@ -22,6 +22,10 @@ import numpy as np
 
 PROTOCOL_VERSION = 1
 RESET_KEY = "uvt/reset"            # request {RESET_KEY: True} -> reply {"reset": True} (uvt extension)
+# uvt extension: pins a sampling (flow) policy's noise. In an observation request: that request's noise is drawn
+# from a generator seeded with it; in a reset request: the connection's noise stream restarts from it.
+SEED_KEY = "uvt/seed"
+SEED_LIMIT = 2 ** 63
 # Text-frame error prefixes. bad_request and busy leave the connection open; server_error closes it.
 BAD_REQUEST, BUSY, SERVER_ERROR = "bad_request", "busy", "server_error"
 ERROR_KINDS = (BAD_REQUEST, BUSY, SERVER_ERROR)
@@ -121,6 +125,17 @@ class Prepared:
     proprio: np.ndarray       # float32 (B, P)
     instruction: list[str]
     batched: bool             # False: an openpi single observation, the reply drops the batch axis
+    seed: int | None = None   # SEED_KEY: this request's noise seed
+
+
+def request_seed(obs: Mapping) -> int | None:
+    """The request's ``SEED_KEY`` (None when absent); anything but an int in [0, 2**63) is a RequestError."""
+    if SEED_KEY not in obs:
+        return None
+    s = obs[SEED_KEY]
+    if isinstance(s, bool | np.bool_) or not isinstance(s, int | np.integer) or not 0 <= int(s) < SEED_LIMIT:
+        raise RequestError(f"{SEED_KEY!r} must be an int in [0, 2**63), got {s!r}")
+    return int(s)
 
 
 def check_keys(cameras: Sequence[str], keys: Mapping | None) -> tuple[tuple[str, ...], tuple[str, ...], dict]:
@@ -139,8 +154,8 @@ def check_keys(cameras: Sequence[str], keys: Mapping | None) -> tuple[tuple[str,
         raise ValueError(f"keys.images has {len(image_keys)} keys {list(image_keys)} for {len(cameras)} cameras "
                          f"{list(cameras)}: one request key per camera, in the same order")
     every = [*image_keys, str(keys["state"]), str(keys["prompt"])]
-    if len(set(every)) != len(every) or RESET_KEY in every:
-        raise ValueError(f"request keys must be distinct and not {RESET_KEY!r}, got {every}")
+    if len(set(every)) != len(every) or RESET_KEY in every or SEED_KEY in every:
+        raise ValueError(f"request keys must be distinct and not {RESET_KEY!r} or {SEED_KEY!r}, got {every}")
     return cameras, image_keys, keys
 
 
@@ -241,7 +256,8 @@ class ObsSpec:
         b = state.shape[0] if batched else None
         images = np.stack([self._image(obs, k, b) for k in self.image_keys], axis=1)  # (n, V, 3, h, w)
         prompt = self._prompt(obs, b)
-        return Prepared(np.ascontiguousarray(images), state.reshape(len(prompt), self.state_dim), prompt, batched)
+        return Prepared(np.ascontiguousarray(images), state.reshape(len(prompt), self.state_dim), prompt, batched,
+                        request_seed(obs))
 
 
 def error_kind(message: str) -> str | None:

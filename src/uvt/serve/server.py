@@ -32,12 +32,14 @@ from uvt.serve.protocol import (
     DEFAULT_CAMERAS,
     PROTOCOL_VERSION,
     RESET_KEY,
+    SEED_KEY,
     SERVER_ERROR,
     ObsSpec,
     Prepared,
     RequestError,
     check_keys,
     pack,
+    request_seed,
     unpack,
 )
 
@@ -48,9 +50,21 @@ SERVER_ERROR_CLOSE = 1011   # websocket close code "internal error", as openpi's
 @dataclass
 class _Conn:
     """Per-connection state: its own sampling-noise stream, so a flow policy's actions for one
-    client do not depend on what other clients ask (reset with a ``{RESET_KEY: True}`` request)."""
+    client do not depend on what other clients ask (reset with a ``{RESET_KEY: True}`` request).
+    A reset that carries ``SEED_KEY`` pins the stream: it restarts from that seed, and its draws stay
+    this client's own also when its requests are merged with others'."""
     peer: str
     generator: Any = None
+    seed: int | None = None       # the pinning reset's seed (the generator is made from it on first use)
+
+    @property
+    def pinned(self) -> bool:
+        return self.seed is not None
+
+
+@dataclass(frozen=True)
+class _Reset:
+    seed: int | None
 
 
 @dataclass
@@ -85,6 +99,11 @@ def _tokenizer_info(policy: Any) -> dict:
     return info
 
 
+def pins_noise(policy: Any) -> bool:
+    """Whether a client can pin the policy's sampling noise (``SEED_KEY``): a VLAModule can."""
+    return callable(getattr(policy, "noise_generator", None)) and callable(getattr(policy, "draw_noise", None))
+
+
 def build_metadata(policy: Any, spec: ObsSpec, *, instructions: Sequence[str] | None = None,
                    max_queue: int, merge_requests: bool, name: str | None = None) -> dict:
     """The frame a client gets on connect (plain msgpack types only)."""
@@ -106,6 +125,8 @@ def build_metadata(policy: Any, spec: ObsSpec, *, instructions: Sequence[str] | 
                         "examples": list(instructions or []), **_tokenizer_info(policy)},
         "batched_requests": True, "max_batch": spec.max_batch,
         "reset_request": {RESET_KEY: True},
+        # SEED_KEY in a request or a reset pins a sampling policy's noise (None: this policy cannot)
+        "seed_key": SEED_KEY if pins_noise(policy) else None,
         "max_queue": int(max_queue), "merge_requests": bool(merge_requests),
     }
     return meta
@@ -145,6 +166,7 @@ class PolicyServer:
                                   state_dim=policy.proprio_dim, cameras=cameras, keys=keys,
                                   default_prompt=default_prompt, max_batch=max_batch)
         self.max_queue, self.merge = int(max_queue), bool(merge_requests)
+        self.pins_noise = pins_noise(policy)
         self.max_size = int(float(max_message_mb) * 2 ** 20)
         self.metadata = build_metadata(policy, self.spec, instructions=instructions, max_queue=self.max_queue,
                                        merge_requests=self.merge, name=name)
@@ -184,10 +206,28 @@ class PolicyServer:
                 items.append(nxt)
                 n += len(nxt.req.proprio)
             items = [it for it in items if not it.future.done()]   # clients that left: skip their work
-            if items:
-                self._infer(items, torch)
+            # Pinned requests (a request seed, or a connection reset with one) get their own noise, drawn per
+            # request; the others are one call as always, so unpinned clients see no change.
+            pinned = [it for it in items if it.req.seed is not None or it.conn.pinned]
+            for group in (pinned, [it for it in items if not (it.req.seed is not None or it.conn.pinned)]):
+                if group:
+                    self._infer(group, torch, pinned=group is pinned)
 
-    def _infer(self, items: list[_Item], torch) -> None:
+    def _noise(self, items: list[_Item], torch):
+        """The initial noise of a call of pinned requests: each request's own rows, drawn from a generator
+        of its seed or from its connection's pinned stream (None for a deterministic policy)."""
+        parts = []
+        for it in items:
+            if it.req.seed is not None:
+                gen = self.policy.noise_generator(it.req.seed)
+            else:
+                if it.conn.generator is None:
+                    it.conn.generator = self.policy.noise_generator(it.conn.seed)
+                gen = it.conn.generator
+            parts.append(self.policy.draw_noise(len(it.req.proprio), gen))
+        return None if parts[0] is None else torch.cat(parts)
+
+    def _infer(self, items: list[_Item], torch, pinned: bool = False) -> None:
         n = sum(len(it.req.proprio) for it in items)
         t0 = time.monotonic()
         owner = items[0].conn if len({id(it.conn) for it in items}) == 1 else self._shared
@@ -195,10 +235,15 @@ class PolicyServer:
             batch = {"images": np.concatenate([it.req.images for it in items]),
                      "proprio": np.concatenate([it.req.proprio for it in items]),
                      "instruction": [s for it in items for s in it.req.instruction]}
-            self.policy._generator = owner.generator    # the connection's own noise stream (VLAModule)
             with torch.inference_mode():
-                out = np.asarray(self.policy.predict_action(batch), dtype=np.float32)
-            owner.generator = getattr(self.policy, "_generator", None)
+                noise = self._noise(items, torch) if pinned else None
+                if noise is not None:
+                    out = self.policy.predict_action(batch, noise=noise)
+                else:
+                    self.policy._generator = owner.generator    # the connection's own noise stream (VLAModule)
+                    out = self.policy.predict_action(batch)
+                    owner.generator = getattr(self.policy, "_generator", None)
+            out = np.asarray(out, dtype=np.float32)
             if out.shape != (n, self.policy.chunk, self.policy.action_dim):
                 raise RuntimeError(f"predict_action returned {out.shape}, expected "
                                    f"({n}, {self.policy.chunk}, {self.policy.action_dim})")
@@ -242,8 +287,8 @@ class PolicyServer:
                 except Exception:  # noqa: BLE001 - a bug of ours on this input: tell the client, keep serving others
                     await self._fail(ws, "reading the request failed", traceback.format_exc())
                     return
-                if req is None:   # a reset
-                    conn.generator = None
+                if isinstance(req, _Reset):   # the next request draws from a fresh stream (of req.seed if given)
+                    conn.generator, conn.seed = None, req.seed
                     await ws.send(pack({"reset": True}))
                     continue
                 fut = loop.create_future()
@@ -285,12 +330,15 @@ class PolicyServer:
         await ws.send(f"{SERVER_ERROR}: {what}; the connection is closed.\n{tb}")
         await ws.close(SERVER_ERROR_CLOSE, f"{what}; traceback in the previous frame")
 
-    def _prepare(self, frame) -> Prepared | None:
+    def _prepare(self, frame) -> Prepared | _Reset:
         if isinstance(frame, str):
             raise RequestError("expected a binary msgpack frame, got a text frame")
         obs = unpack(frame)
+        if isinstance(obs, dict) and SEED_KEY in obs and not self.pins_noise:
+            raise RequestError(f"{SEED_KEY!r}: this server's {type(self.policy).__name__} cannot pin its noise "
+                               f"(no noise_generator / draw_noise); send requests without it")
         if isinstance(obs, dict) and RESET_KEY in obs:
-            return None
+            return _Reset(request_seed(obs))
         return self.spec.prepare(obs)
 
     # -- running -----------------------------------------------------------------------------------

@@ -107,16 +107,27 @@ class FlowMatchingHead(nn.Module):
         return FlowTerms(v_hat=v_hat, v=eps - x, x_hat=x_t - tt * v_hat, t=t)
 
     @torch.no_grad()
-    def sample(self, feats: BackboneOutput, generator: torch.Generator | None = None) -> Tensor:
-        """Euler integration from noise (t = 1) to data (t = 0) -> (B, T, c)."""
+    def sample(self, feats: BackboneOutput, generator: torch.Generator | None = None,
+               noise: Tensor | None = None) -> Tensor:
+        """Euler integration from noise (t = 1) to data (t = 0) -> (B, T, c). ``noise``: the initial noise
+        (B, T, c) (``draw_noise``), instead of a draw from ``generator``."""
         B = feats.mask.shape[0]
         dtype = self.out.weight.dtype  # integrate in the weights' dtype (fp32 under autocast)
-        x = torch.randn((B, *self.out_shape), generator=generator, device=feats.mask.device, dtype=dtype)
+        if noise is None:
+            x = self.draw_noise(B, generator, feats.mask.device)
+        elif tuple(noise.shape) != (B, *self.out_shape):
+            raise ValueError(f"noise must be {(B, *self.out_shape)} for this batch, got {tuple(noise.shape)}")
+        else:
+            x = noise.to(device=feats.mask.device, dtype=dtype)
         dt = 1.0 / self.num_steps
         for i in range(self.num_steps):
             t = torch.full((B,), 1.0 - i * dt, device=x.device, dtype=dtype)
             x = x - dt * self.velocity(feats, x, t).to(dtype)
         return x
+
+    def draw_noise(self, batch: int, generator: torch.Generator | None, device: torch.device) -> Tensor:
+        """The initial noise of ``batch`` samples, drawn from ``generator`` (what ``sample`` draws)."""
+        return torch.randn((batch, *self.out_shape), generator=generator, device=device, dtype=self.out.weight.dtype)
 
     def make_aux(self, out_shape: tuple[int, int]) -> ExpertReadout:
         """A duplicate expert that reads out a deterministic output (e.g. code logits)."""

@@ -30,5 +30,5 @@ class ActionTarget(Target):
         a = self.action_loss(head, feats, batch, actions)
         return {"loss": a, "action_loss": a}
 
-    def predict(self, head, feats, generator: torch.Generator | None = None) -> Tensor:
-        return self.head_output(head, feats, generator)
+    def predict(self, head, feats, generator: torch.Generator | None = None, noise: Tensor | None = None) -> Tensor:
+        return self.head_output(head, feats, generator, noise)

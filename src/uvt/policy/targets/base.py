@@ -54,10 +54,13 @@ class Target(nn.Module):
         """``actions`` normalised (B, k, d). Returns named terms; 'loss' is the one to minimise."""
         raise NotImplementedError
 
-    def predict(self, head: nn.Module, feats: BackboneOutput, generator: torch.Generator | None) -> Tensor:
-        """Normalised action chunk (B, k, d)."""
+    def predict(self, head: nn.Module, feats: BackboneOutput, generator: torch.Generator | None,
+                noise: Tensor | None = None) -> Tensor:
+        """Normalised action chunk (B, k, d). ``noise``: a flow head's initial noise, instead of a draw from
+        ``generator``."""
         raise NotImplementedError
 
     @staticmethod
-    def head_output(head: nn.Module, feats: BackboneOutput, generator: torch.Generator | None) -> Tensor:
-        return head.sample(feats, generator) if head.kind == "flow" else head(feats)
+    def head_output(head: nn.Module, feats: BackboneOutput, generator: torch.Generator | None,
+                    noise: Tensor | None = None) -> Tensor:
+        return head.sample(feats, generator, noise) if head.kind == "flow" else head(feats)

@@ -140,5 +140,5 @@ class UVTTarget(Target):
         dec = (derr * mask).sum() / mask.expand_as(derr).sum().clamp_min(1.0)
         return {"loss": align + self.decode_weight * dec, "align_loss": align, "decode_loss": dec}
 
-    def predict(self, head, feats, generator: torch.Generator | None = None) -> Tensor:
-        return self.decode(self.head_output(head, feats, generator))
+    def predict(self, head, feats, generator: torch.Generator | None = None, noise: Tensor | None = None) -> Tensor:
+        return self.decode(self.head_output(head, feats, generator, noise))
