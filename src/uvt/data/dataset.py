@@ -9,7 +9,6 @@ q01/q99 statistics once per set of files and caches them in a JSON file next to 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -21,6 +20,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from uvt.core.config import digest
+from uvt.core.fileio import write_json_atomic
 from uvt.data.demos import SPLITS, Demo, DemoSet
 from uvt.data.hdf5 import PART_SUFFIX, DemoFile, DemoFileError, split_demos
 from uvt.data.keymap import KeyMap, make_key_map
@@ -156,8 +157,8 @@ def _fingerprint(files: Sequence[Path], key_map: KeyMap) -> dict[str, Any]:
 
 
 def stats_cache_path(files: Sequence[Path], key_map: KeyMap) -> Path:
-    digest = hashlib.sha1(json.dumps(_fingerprint(files, key_map), sort_keys=True).encode()).hexdigest()[:12]
-    return Path(files[0]).parent / f"uvt_stats_{digest}.json"
+    # Not a stage key: a new name only costs one recomputation of the statistics.
+    return Path(files[0]).parent / f"uvt_stats_{digest(_fingerprint(files, key_map), 12)}.json"
 
 
 def compute_norm_stats(demos: Sequence[Demo]) -> dict[str, Any]:
@@ -193,10 +194,8 @@ def norm_stats(demo_set: DemoSet, key_map: KeyMap | str | Mapping | None = None,
             log.warning("%s: unreadable stats cache (%s); recomputing", path, e)
     stats = compute_norm_stats(demo_set.demos())
     if cache:
-        tmp = path.with_name(path.name + ".tmp")
         try:
-            tmp.write_text(json.dumps({"fingerprint": _fingerprint(demo_set.files, km), "stats": stats}))
-            os.replace(tmp, path)
+            write_json_atomic(path, {"fingerprint": _fingerprint(demo_set.files, km), "stats": stats}, indent=None)
         except OSError as e:
             log.warning("%s: cannot cache normalisation stats (%s)", path, e)
     return stats

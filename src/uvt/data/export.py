@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from uvt.core.fileio import write_text_atomic
+from uvt.core.config import to_plain
+from uvt.core.fileio import fsync_tree, swap_dir, write_text_atomic
 from uvt.data.dataset import find_demo_files
 from uvt.data.hdf5 import PART_SUFFIX, TMP_SUFFIX, DemoFile, DemoFileError
 from uvt.data.keymap import make_key_map
@@ -94,13 +95,6 @@ def _robot_type(env_args: Mapping[str, Any] | None) -> str | None:
     if isinstance(robots, list) and robots:
         return "+".join(str(r).lower() for r in robots)
     return None
-
-
-def _fsync_tree(root: Path) -> None:
-    for p in root.rglob("*"):
-        if p.is_file():
-            with open(p, "rb") as fh:
-                os.fsync(fh.fileno())
 
 
 def _open_sources(demos_dir, key_map, tasks, fps) -> list[DemoFile]:
@@ -176,14 +170,8 @@ def export_lerobot(demos_dir: str | os.PathLike, out_dir: str | os.PathLike, rep
             f.close()
         if bars:
             ds_logging.enable_progress_bar()
-    _fsync_tree(part)
-    if out.exists():  # overwrite: move the old dataset aside first, so one of the two is always whole
-        old = out.with_name(f"{out.name}.{os.getpid()}{TMP_SUFFIX}")
-        os.replace(out, old)
-        os.replace(part, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(part, out)
+    fsync_tree(part)
+    swap_dir(part, out)   # overwrite: the old dataset is moved aside first, so one of the two is always whole
     summary.root, summary.seconds = out, time.time() - t0
     log.info("%s: %d episodes, %d frames of %d tasks in %.1f s (%.0f frames/s)", out, summary.episodes,
              summary.frames, len(summary.tasks), summary.seconds, summary.frames_per_second)
@@ -257,13 +245,12 @@ def _write_episodes(api, ds, files: list[DemoFile], part: Path, repo_id: str, ca
 
 def main(argv: Sequence[str] | None = None) -> ExportSummary:
     from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
 
     overrides = list(sys.argv[1:] if argv is None else argv)
     if not (CONF_DIR / "export.yaml").exists():
         raise FileNotFoundError(f"{CONF_DIR / 'export.yaml'} not found (run from a source checkout)")
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = OmegaConf.to_container(compose(config_name="export", overrides=overrides), resolve=True)
+        cfg = to_plain(compose(config_name="export", overrides=overrides))
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if cfg["format"] not in FORMATS:
         raise ValueError(f"format={cfg['format']!r}; valid: {list(FORMATS)}")

@@ -3,10 +3,10 @@ perplexity logged every step, the optional UniVLA-style language stage switched 
 
 from __future__ import annotations
 
-import math
-
 import lightning as L
 import torch
+
+from uvt.core.schedule import warmup_cosine
 
 from .batch import lam_inputs
 from .build import build_lam
@@ -59,10 +59,6 @@ class LAMModule(L.LightningModule):
     def training_step(self, batch, batch_idx):
         return self._step(batch, "train")
 
-    def validation_step(self, batch, batch_idx):
-        with torch.no_grad():
-            self._step(batch, "val")
-
     def optimizer_step(self, *args, **kwargs):
         # The EMA target update belongs to the step, before the step's checkpoint is written: in
         # on_train_batch_end (after the checkpoint callbacks) a resumed fit would miss one update.
@@ -78,12 +74,14 @@ class LAMModule(L.LightningModule):
         warmup = int(c.get("warmup_steps", 100))
         floor = float(c.get("min_lr_ratio", 0.1))
         total = max(self.max_steps, warmup + 1)
-
-        def factor(step: int) -> float:
-            if step < warmup:
-                return (step + 1) / warmup
-            progress = min(1.0, (step - warmup) / max(1, total - warmup))
-            return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
-
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(warmup, total, floor))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+class ValidatedLAMModule(LAMModule):
+    """A LAMModule that also validates. Only a fit that has a val loader uses it: a module with a
+    ``validation_step`` and no val loader makes Lightning warn, and the default fit does not validate."""
+
+    def validation_step(self, batch, batch_idx):
+        with torch.no_grad():
+            self._step(batch, "val")
