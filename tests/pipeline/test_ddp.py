@@ -84,6 +84,7 @@ MVAE_SCRIPT = textwrap.dedent('''
     import torch
     from omegaconf import OmegaConf
 
+    from uvt.core.config import to_plain
     from uvt.data.normalize import quantile_stats
     from uvt.mvae.data import PairedDataModule, synthetic_pairs
     from uvt.mvae.module import MVAEModule

@@ -263,7 +263,8 @@ def test_wandb_offline_run_records_config_keys_and_git_and_resumes_the_same_run(
 
     _fit(run_dir, cfg, resuming=True, max_steps=30)            # a resumed job continues the run
     assert (run_dir / LG.WANDB_ID_FILE).read_text().strip() == run_id
-    assert [d.name.endswith(f"-{run_id}") for d in _offline_runs(run_dir)] == [True, True]
+    runs = [d.name for d in _offline_runs(run_dir)]
+    assert [n.endswith(f"-{run_id}") for n in runs] == [True, True], runs   # names shown if it fails
 
     _fit(run_dir, cfg, resuming=False, max_steps=5)            # a policy started over is a new run
     new_id = (run_dir / LG.WANDB_ID_FILE).read_text().strip()
