@@ -221,6 +221,8 @@ policy:
   limit_val_batches: 20
   optim: {}
   ema_decay: null
+  init_from: null
+  augment: null
 variant:
   name: uvt
   target: uvt

@@ -1,0 +1,4 @@
+- variant=uvt_flow_decode_low_t
+- seed=0
+- +sweep=flow_screen
+- num_threads=1
