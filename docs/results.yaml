@@ -170,13 +170,10 @@ sections:
     commands:
       - python train.py +experiment=uvt_pi05
     text: >-
-      The README's main command with an empty cache: 50 scripted demos each of Lift and Door, the
-      UniVLA-like LAM, the MVAE, u_t, a flow-matching UVT policy (tiny PaliGemma) evaluated at 1000, 2000
-      and 4000 steps on 20 trials per task (narrowed to two tasks on 2026-12-18 so that a cold run shows
-      the policy learning; the sweeps below train on all five). It ran with num_threads=1 beside two other
-      jobs on the 2-core machine. Its metrics.json and evaluation tables are kept
-      here; the stages ran once each (a second run takes every upstream stage from the cache), the policy
-      stage includes the three evaluations. A smoke-scale default, not a benchmark number.
+      The README's main command with an empty cache: 50 scripted demos each of Lift and Door, the UniVLA-like
+      LAM, the MVAE, u_t and a flow-matching UVT policy (tiny PaliGemma), evaluated at 1000, 2000 and 4000
+      steps on 20 trials per task; run with num_threads=1 beside two other jobs. A smoke-scale default, not a
+      benchmark number.
 
   - id: libero_spatial
     kind: report
@@ -230,15 +227,13 @@ sections:
         run_name=libero_two_head_villax_vla_adapter_s1 seed=1 policy.max_steps=4000 'eval.every_steps=[2000]'
         benchmark.early_steps=1000 num_threads=1 eval.workers=1
     text: >-
-      The paper's main claim and its Table III on LIBERO's libero_spatial scenes (its fixed init states,
-      step limit and wait steps): the VLA-Adapter-like policy (tiny Qwen2, regression head) trained from
-      scratch on 30 scripted demos per task (64 px, lite render) on the action chunk, on the chunk plus a
-      head for a LAM's code (two-head, UniVLA-like or Villa-X-like LAM), or on u_t (LAM and MVAE trained
-      once, shared by the seeds), evaluated at 2000 and 4000 steps on 10 trials per task. The baseline
-      sits at the floor, so this answers whether UVT lifts the policy off the floor sooner, not the paper's
-      78.8-vs-95.0 regime. Jobs ran two to four side by side; a few evaluation workers were killed by the
-      out-of-memory killer and count as failures (worker_crash). The design was two seeds per target; UVT
-      and the UniVLA-like two-head got a third seed after a look at the two-seed interval (exploratory).
+      The main claim and Table III on LIBERO's libero_spatial scenes (its init states, step limit and wait
+      steps): the VLA-Adapter-like policy (tiny Qwen2, regression head) trained from scratch on 30 scripted
+      demos per task (64 px, lite render) on the action chunk, on the chunk plus a LAM-code head (two-head),
+      or on u_t (one LAM and MVAE for all seeds), evaluated at 2000 and 4000 steps on 10 trials per task. The
+      baseline sits at the floor: this asks whether UVT lifts the policy off the floor sooner. A few
+      evaluation workers were killed out of memory and count as failures (worker_crash). The design was two
+      seeds per target; the third seeds of UVT and the UniVLA-like two-head came after a look (exploratory).
     design: {seeds: [0, 1], episodes_per_task: 10, budgets: [2000, 4000]}
 
   - id: libero_loss
@@ -287,25 +282,19 @@ sections:
     kind: report
     title: "The flow head's screen: UVT with one change at a time (flow_screen)"
     dirs: [outputs/sweeps/flow_screen]
-    tables: [III]
+    tables: []
     design: {seeds: [0, 1], episodes_per_task: 20, budgets: [2000, 4000]}
     compare:
       baseline: {variant: action}
       against: [{variant: uvt}, {variant: uvt_flow_std}, {variant: uvt_flow_tokens8}, {variant: uvt_flow_decode_low_t}]
       tasks: ["(suite)"]
     commands:
-      - python train.py -m +sweep=flow_screen seed=0 num_threads=1
-      - python train.py -m +sweep=flow_screen seed=1 num_threads=1
+      - for s in 0 1; do python train.py -m +sweep=flow_screen seed=$s num_threads=1; done
       - python -m uvt.analysis.flow_screen dirs=outputs/sweeps/flow_screen measure=true
     text: >-
-      Why UVT does not help the pi0.5-like flow-matching head (docs/policy.md, "UVT on the flow-matching
-      head"): the main job's data and schedule (Lift and Door, 50 scripted demos each, tiny PaliGemma,
-      4000 steps, evaluated at 2000 and 4000 steps on 20 trials per task), the action flow head against
-      UVT's default and against UVT with one change each (u standardised per dimension; u laid out as 8
-      tokens; the decode term only at flow times below 0.5). The design (variants, seeds 0 and 1, trials,
-      budgets) was committed in sweeps/flow_screen.yaml before any run; the two seeds ran in two lanes side
-      by side (one torch thread each) and share one LAM and one MVAE. A screen: with two seeds a side no
-      verdict can be "higher" or "lower"; it picks what earns more seeds.
+      The main job's data and schedule (Lift and Door, tiny PaliGemma, flow head, 20 trials per task): the
+      action baseline against UVT's default and UVT with one change each, design committed before the runs
+      (sweeps/flow_screen.yaml). Per-seed and offline numbers: docs/policy.md, "UVT on the flow-matching head".
 
   - id: libero_calibration
     kind: report
@@ -318,12 +307,10 @@ sections:
         run_name=libero_calib_vla_adapter policy.max_steps=6000 'eval.every_steps=[1000,2000,4000]'
         benchmark.early_steps=1000 num_threads=1 eval.workers=1
     text: >-
-      The LIBERO benchmark (conf/benchmark/libero.yaml) was meant to be calibrated like the robosuite one
-      (the action baseline between 20 % and 80 % at the early budget): this run trained the action-only
-      policy on a 6000-step schedule and evaluated all ten tasks at 1000, 2000 and 4000 steps before it was
-      stopped to free the core. The baseline stayed at the floor (it grasps and drops the bowl in some
-      episodes), so the band is out of reach at a budget this CPU can repeat over seeds; the budgets became
-      2000 / 4000 steps. Its schedule differs from the runs above, so it is reported apart.
+      The action-only policy on a 6000-step schedule, all ten tasks evaluated at 1000, 2000 and 4000 steps,
+      stopped to free the core: the baseline stayed at the floor (it drops the bowl in some episodes), so the
+      20-80 % band is out of reach at a budget this CPU repeats over seeds, and the budgets became 2000 /
+      4000. Its schedule differs from the runs above.
 
   - id: libero_analysis
     kind: analysis
@@ -364,14 +351,12 @@ sections:
         python train.py +experiment=vla_adapter num_threads=1 run_name=calib_vla_adapter_5x50
         policy.max_steps=4000 'eval.every_steps=[1000,2000]' eval.trials_per_task=10
     text: >-
-      The benchmark scale (conf/benchmark/default.yaml, every sweep's) was chosen so that the action-only
-      baseline sits between 20 % and 80 % at the early budget and higher at the late one, as VLA-Adapter
-      does on LIBERO (79.7 % at 10k steps, 94.6 % at 100k). This run trained the VLA-Adapter-like policy on
-      all five single-arm tasks × 50 scripted demos and evaluated every task at three budgets (table_I.csv):
-      PickPlaceCan and NutAssemblyRound stayed at zero, Lift and Door were learned, Stack barely. Hence the
-      benchmark: train on all five tasks, evaluate Lift, Stack and Door (the two others also have the longest
-      horizons), early budget 1000 and late 4000 steps (1 : 4, not the paper's 1 : 10), 10 trials per task, 3
-      seeds. Both budgets come from one run, so the early number is taken mid-schedule (docs/sweeps.md).
+      The benchmark scale (conf/benchmark/default.yaml) puts the action-only baseline between 20 % and 80 % at
+      the early budget, as VLA-Adapter on LIBERO (79.7 % at 10k steps, 94.6 % at 100k). This run trained the
+      VLA-Adapter-like policy on all five single-arm tasks × 50 demos and evaluated each at three budgets:
+      PickPlaceCan and NutAssemblyRound stayed at zero, Lift and Door were learned, Stack barely. Hence: train
+      on all five, evaluate Lift, Stack and Door, early budget 1000 and late 4000 steps, 10 trials per task, 3
+      seeds (docs/sweeps.md).
 
   - id: target_ablation
     kind: report
@@ -422,11 +407,9 @@ sections:
       against: [{target: uvt}]
       tasks: ["(suite)"]
     text: >-
-      The same regression-head policies evaluated under the seven conditions of eval=perturbed (none, and
-      six perturbations of camera, lighting, colours, robot initial state, language and sensor noise;
-      docs/perturbations.md) at both budgets, fewer trials per condition (the sweep's yaml says how many).
-      The paper's claim is that u_t makes the policy more robust to such shifts. Only the none condition
-      is a valid measurement (below); the sweep must run again before it says anything about robustness.
+      The regression-head policies under the seven conditions of eval=perturbed (docs/perturbations.md) at
+      both budgets. Only the none condition is a valid measurement (below); the sweep must run again before it
+      says anything about robustness.
     invalid_perturbed: >-
       they were rendered with the wrong GL context (an env worker revisiting a task drew it with a later
       task's meshes; fixed on 2026-12-18 in uvt.sim.env.SimEnv.render_images, tests/sim/test_env.py), so
@@ -444,12 +427,10 @@ sections:
       baseline: {target: action}
       against: [{target: uvt}]
     text: >-
-      The paper's real dual-arm tasks, simulated (docs/bimanual.md): TwoArmLift, TwoArmHandover and
-      TwoArmPegInHole, two Pandas, 50 scripted demos per task; the VLA-Adapter-like policy at the benchmark's
-      budgets and trials on the action chunk and on u_t (LAM and MVAE trained on these demos). One seed per
-      target, so nothing here can be resolved (the sweep's yaml says how to add seeds). The paper scores Lift
-      Pot with full success only; the other tasks count half successes as 0.5. The benchmark scale was
-      calibrated on the single-arm suite, not this one.
+      The paper's dual-arm tasks, simulated (docs/bimanual.md): TwoArmLift, TwoArmHandover and
+      TwoArmPegInHole, 50 scripted demos per task, the VLA-Adapter-like policy on the action chunk and on u_t.
+      One seed per target: nothing here is resolved. Lift Pot counts full successes only; the other tasks
+      count half successes as 0.5.
 
   - id: uvt_loss
     kind: report
