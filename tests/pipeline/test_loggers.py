@@ -241,6 +241,12 @@ def _offline_runs(run_dir: Path) -> list[Path]:
     return sorted((run_dir / "wandb").glob("offline-run-*"))
 
 
+def _of_run(name: str, run_id: str) -> bool:
+    """wandb names an offline run's dir offline-run-<second>-<id>, and appends -1, -2... when a second
+    attempt of the same run starts within the same second (a fast machine)."""
+    return re.fullmatch(rf"offline-run-\d{{8}}_\d{{6}}-{run_id}(-\d+)?", name) is not None
+
+
 def test_wandb_offline_run_records_config_keys_and_git_and_resumes_the_same_run(tmp_path, wandb_env):
     run_dir = tmp_path / "outputs" / "job"
     cfg = _cfg(name="wandb", wandb={"project": "uvt", "entity": None, "mode": None, "name": None, "group": None,
@@ -264,11 +270,11 @@ def test_wandb_offline_run_records_config_keys_and_git_and_resumes_the_same_run(
     _fit(run_dir, cfg, resuming=True, max_steps=30)            # a resumed job continues the run
     assert (run_dir / LG.WANDB_ID_FILE).read_text().strip() == run_id
     runs = [d.name for d in _offline_runs(run_dir)]
-    assert [n.endswith(f"-{run_id}") for n in runs] == [True, True], runs   # names shown if it fails
+    assert [_of_run(n, run_id) for n in runs] == [True, True], runs
 
     _fit(run_dir, cfg, resuming=False, max_steps=5)            # a policy started over is a new run
     new_id = (run_dir / LG.WANDB_ID_FILE).read_text().strip()
-    assert new_id != run_id and [d.name.endswith(f"-{new_id}") for d in _offline_runs(run_dir)].count(True) == 1
+    assert new_id != run_id and [_of_run(d.name, new_id) for d in _offline_runs(run_dir)].count(True) == 1
 
 
 def test_wandb_sweep_point_is_named_and_grouped(tmp_path, wandb_env):
