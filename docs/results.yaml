@@ -17,11 +17,9 @@ margin: 0.15
 # Why the robosuite sections' suite cells pool fewer tasks than their runs train on (the page counts them).
 eval_tasks_note: "chosen from the baseline's calibration run (the Calibration section)"
 text: >-
-  The paper's experiments at the scale a 2-core CPU affords: tiny models of the real architectures,
-  trained from scratch on scripted demonstrations, on LIBERO's libero_spatial scenes with its evaluation
-  protocol (lite render) and on our robosuite tasks. Not pretrained VLAs, not comparable with published
-  LIBERO numbers: they answer the paper's questions on the data we can make, and the claims table says
-  which they resolve.
+  The paper's experiments at a 2-core CPU's scale: tiny models of the real architectures, trained from scratch
+  on scripted demonstrations, on LIBERO's libero_spatial scenes (its protocol, lite render) and our robosuite
+  tasks; not comparable with published LIBERO numbers.
 
 # The claims table that opens the page: which section, comparison and cell answers each claim of the paper
 # (uvt.report.results.claims). `paper` is the only typed number on the page: quoted from the paper, with its
@@ -170,10 +168,9 @@ sections:
     commands:
       - python train.py +experiment=uvt_pi05
     text: >-
-      The README's main command with an empty cache: 50 scripted demos each of Lift and Door, the UniVLA-like
-      LAM, the MVAE, u_t and a flow-matching UVT policy (tiny PaliGemma), evaluated at 1000, 2000 and 4000
-      steps on 20 trials per task; run with num_threads=1 beside two other jobs. A smoke-scale default, not a
-      benchmark number.
+      The README's main command with an empty cache (Lift and Door, 50 demos each, UVT on the flow head, 20
+      trials per task), run with num_threads=1 beside two other jobs: a smoke-scale default, not a benchmark
+      number.
 
   - id: libero_spatial
     kind: report
@@ -227,13 +224,11 @@ sections:
         run_name=libero_two_head_villax_vla_adapter_s1 seed=1 policy.max_steps=4000 'eval.every_steps=[2000]'
         benchmark.early_steps=1000 num_threads=1 eval.workers=1
     text: >-
-      The main claim and Table III on LIBERO's libero_spatial scenes (its init states, step limit and wait
-      steps): the VLA-Adapter-like policy (tiny Qwen2, regression head) trained from scratch on 30 scripted
-      demos per task (64 px, lite render) on the action chunk, on the chunk plus a LAM-code head (two-head),
-      or on u_t (one LAM and MVAE for all seeds), evaluated at 2000 and 4000 steps on 10 trials per task. The
-      baseline sits at the floor: this asks whether UVT lifts the policy off the floor sooner. A few
-      evaluation workers were killed out of memory and count as failures (worker_crash). The design was two
-      seeds per target; the third seeds of UVT and the UniVLA-like two-head came after a look (exploratory).
+      The main claim and Table III on libero_spatial (LIBERO's protocol): the VLA-Adapter-like policy (tiny
+      Qwen2, regression head) from scratch on 30 scripted demos per task (64 px, lite) on a_t, a_t plus a LAM-
+      code head (two-head), or u_t (one LAM and MVAE), 10 trials per task. The baseline sits at the floor: it
+      asks whether UVT lifts the policy off it sooner. A few out-of-memory worker kills count as failures. The
+      third seeds of UVT and the UniVLA-like two-head came after a look (exploratory).
     design: {seeds: [0, 1], episodes_per_task: 10, budgets: [2000, 4000]}
 
   - id: libero_loss
@@ -257,10 +252,9 @@ sections:
       against: [{target.align_loss: l1}]
       tasks: ["(suite)"]
     text: >-
-      The UVT policy of the section above trained with the release's loss (target.align_loss=l1
-      target.decode_weight=1.0) against the paper's (L2, decode weight 0.5, the regression head's default),
-      same demos, LAM, MVAE and schedule; its baseline is the UVT seeds above. The release's seed 1 was
-      resumed from its checkpoint after its early evaluation.
+      The UVT policy above with the release's loss (target.align_loss=l1 target.decode_weight=1.0) against the
+      paper's (L2, decode weight 0.5), same demos, LAM, MVAE and schedule. The release's seed 1 resumed from
+      its checkpoint after its early evaluation.
 
   - id: libero_heads
     kind: report
@@ -292,9 +286,9 @@ sections:
       - for s in 0 1; do python train.py -m +sweep=flow_screen seed=$s num_threads=1; done
       - python -m uvt.analysis.flow_screen dirs=outputs/sweeps/flow_screen measure=true
     text: >-
-      The main job's data and schedule (Lift and Door, tiny PaliGemma, flow head, 20 trials per task): the
-      action baseline against UVT's default and UVT with one change each, design committed before the runs
-      (sweeps/flow_screen.yaml). Per-seed and offline numbers: docs/policy.md, "UVT on the flow-matching head".
+      The main job's data (Lift, Door; tiny PaliGemma, flow head): the action baseline against UVT's default
+      and UVT with one change each, designed before the runs (sweeps/flow_screen.yaml; per-seed and offline
+      numbers: docs/policy.md).
 
   - id: libero_calibration
     kind: report
@@ -307,10 +301,9 @@ sections:
         run_name=libero_calib_vla_adapter policy.max_steps=6000 'eval.every_steps=[1000,2000,4000]'
         benchmark.early_steps=1000 num_threads=1 eval.workers=1
     text: >-
-      The action-only policy on a 6000-step schedule, all ten tasks evaluated at 1000, 2000 and 4000 steps,
-      stopped to free the core: the baseline stayed at the floor (it drops the bowl in some episodes), so the
-      20-80 % band is out of reach at a budget this CPU repeats over seeds, and the budgets became 2000 /
-      4000. Its schedule differs from the runs above.
+      The action-only policy on a 6000-step schedule, all ten tasks at 1000, 2000 and 4000 steps: it stayed at
+      the floor (it drops the bowl in some episodes), so the 20-80 % band is out of reach at a budget this CPU
+      repeats over seeds; the budgets became 2000 / 4000.
 
   - id: libero_analysis
     kind: analysis
@@ -335,11 +328,9 @@ sections:
         for r in libero_uvt_vla_adapter libero_uvt_vla_adapter_s1 libero_vla_adapter_s0 libero_vla_adapter_s1;
         do python -m uvt.analysis.smoothness run_dir=outputs/$r demos=30; done
     text: >-
-      The t-SNE of §IV-F on LIBERO's scenes: u_t of the MVAE the UVT runs share against the raw action
-      chunk a_t of the same samples, by task; k-NN folds grouped by demonstration (docs/analysis.md).
-      Smoothness: the actions four policies of the LIBERO-Spatial section (final checkpoints) execute
-      open-loop on all held-out demos, against the demos' own. The LAM table measures the two LAMs the
-      LIBERO runs use.
+      §IV-F on LIBERO's scenes: t-SNE of u_t (the shared MVAE) against a_t of the same samples, by task, k-NN
+      folds grouped by demonstration; smoothness of four policies' open-loop actions on the held-out demos
+      against the demos' own (docs/analysis.md); the two LAMs the LIBERO runs use.
 
   - id: calibration
     kind: report
@@ -352,11 +343,10 @@ sections:
         policy.max_steps=4000 'eval.every_steps=[1000,2000]' eval.trials_per_task=10
     text: >-
       The benchmark scale (conf/benchmark/default.yaml) puts the action-only baseline between 20 % and 80 % at
-      the early budget, as VLA-Adapter on LIBERO (79.7 % at 10k steps, 94.6 % at 100k). This run trained the
-      VLA-Adapter-like policy on all five single-arm tasks × 50 demos and evaluated each at three budgets:
-      PickPlaceCan and NutAssemblyRound stayed at zero, Lift and Door were learned, Stack barely. Hence: train
-      on all five, evaluate Lift, Stack and Door, early budget 1000 and late 4000 steps, 10 trials per task, 3
-      seeds (docs/sweeps.md).
+      the early budget, as VLA-Adapter on LIBERO (79.7 % at 10k steps, 94.6 % at 100k). Trained on all five
+      single-arm tasks × 50 demos: PickPlaceCan and NutAssemblyRound stayed at zero, Lift and Door were
+      learned, Stack barely. Hence: evaluate Lift, Stack and Door, budgets 1000 and 4000, 10 trials per task,
+      3 seeds (docs/sweeps.md).
 
   - id: target_ablation
     kind: report
@@ -371,10 +361,9 @@ sections:
       against: [{target: uvt}, {target: two_head}]
       tasks: ["(suite)"]
     text: >-
-      The paper's LAM-regularisation ablation (Table III): the VLA-Adapter-like policy (tiny Qwen2,
-      regression head) on the action chunk, on the chunk plus a head for each LAM's code (two_head,
-      UniVLA-like and Villa-X-like LAM), and on u_t; three seeds per variant, the LAM and MVAE shared by the
-      seeds as the paper trains the MVAE once. Success on Lift, Stack and Door pooled, at both budgets.
+      Table III: the VLA-Adapter-like policy (tiny Qwen2, regression head) on the action chunk, on the chunk
+      plus a LAM-code head (two_head, each LAM), and on u_t; three seeds per variant sharing one LAM and MVAE.
+      Lift, Stack and Door pooled, both budgets.
 
   - id: table_i
     kind: report
@@ -390,9 +379,9 @@ sections:
       against: [{target: uvt}]
       within: [head, backbone]
     text: >-
-      Action vs UVT per task and suite at both budgets, regression head (target_ablation: VLA-Adapter-like)
-      and flow-matching head (the heads sweep: pi0.5-like, tiny PaliGemma, which also trains the regression
-      head on that backbone); UVT against the action baseline of the same head and backbone.
+      Action vs UVT per task at both budgets: regression head (target_ablation) and flow-matching head (the
+      heads sweep, tiny PaliGemma, which also trains the regression head on that backbone), each against the
+      action baseline of the same head and backbone.
 
   - id: step_budget
     kind: report
@@ -407,9 +396,8 @@ sections:
       against: [{target: uvt}]
       tasks: ["(suite)"]
     text: >-
-      The regression-head policies under the seven conditions of eval=perturbed (docs/perturbations.md) at
-      both budgets. Only the none condition is a valid measurement (below); the sweep must run again before it
-      says anything about robustness.
+      The regression-head policies under eval=perturbed's seven conditions (docs/perturbations.md). Only the
+      none condition is valid (below): the sweep must run again before it says anything about robustness.
     invalid_perturbed: >-
       they were rendered with the wrong GL context (an env worker revisiting a task drew it with a later
       task's meshes; fixed on 2026-12-18 in uvt.sim.env.SimEnv.render_images, tests/sim/test_env.py), so
@@ -427,10 +415,9 @@ sections:
       baseline: {target: action}
       against: [{target: uvt}]
     text: >-
-      The paper's dual-arm tasks, simulated (docs/bimanual.md): TwoArmLift, TwoArmHandover and
-      TwoArmPegInHole, 50 scripted demos per task, the VLA-Adapter-like policy on the action chunk and on u_t.
-      One seed per target: nothing here is resolved. Lift Pot counts full successes only; the other tasks
-      count half successes as 0.5.
+      The paper's dual-arm tasks, simulated (docs/bimanual.md): TwoArmLift, TwoArmHandover, TwoArmPegInHole,
+      50 scripted demos each, the VLA-Adapter-like policy on a_t and on u_t. One seed per target: nothing is
+      resolved. Lift Pot counts full successes only, the others half successes as 0.5.
 
   - id: uvt_loss
     kind: report
@@ -447,10 +434,9 @@ sections:
       within: []
       tasks: ["(suite)"]
     text: >-
-      The UVT loss as the paper writes it (L2 between predicted and target u_t, decode weight 0.5) against
-      the authors' release (L1, decode weight 1.0), regression head. The paper's side is target_ablation's
-      uvt variant (same LAM, MVAE, backbone and seeds), so the release's side runs at the same three seeds
-      (the second command) instead of the sweep's own one-seed pair.
+      The paper's UVT loss (L2, decode weight 0.5) against the release's (L1, decode weight 1.0), regression
+      head. The paper's side is target_ablation's uvt variant (same LAM, MVAE, backbone and seeds), so the
+      release's side runs at the same three seeds (the second command).
 
   - id: analysis
     kind: analysis
@@ -469,7 +455,6 @@ sections:
         for s in 0 1 2; do for v in uvt action; do
         python -m uvt.analysis.smoothness "run_dir=outputs/sweeps/target_ablation/seed=$s,variant=$v"; done; done
     text: >-
-      The paper's §IV-F: u_t should group samples by task more than the raw action chunk a_t does, and a
-      policy trained on u_t should execute smoother actions. The t-SNE uses the u_t of the sweep's shared
-      MVAE (the same for every seed); smoothness compares the actions each policy executes open-loop on
-      held-out demonstrations with the demonstrations' own (docs/analysis.md).
+      §IV-F: u_t should group samples by task more than a_t, and a policy on u_t should act smoother. The
+      t-SNE uses the sweep's shared MVAE; smoothness compares each policy's open-loop actions on held-out
+      demos with the demos' own (docs/analysis.md).
