@@ -30,6 +30,8 @@ import torch
 from torch import Tensor
 
 from uvt.analysis.io import (
+    ANALYSIS_DIR,
+    FLOW_DIAGNOSTICS,
     RunDirError,
     load_run_policy,
     parse_overrides,
@@ -42,7 +44,6 @@ from uvt.core.fileio import write_json_atomic
 from uvt.policy.targets.base import action_weights, masked_mean
 
 T_EDGES = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
-ANALYSIS_DIR = "analysis"   # a run's analyses; its record keeps analysis/*.json (uvt.report.records)
 
 
 def u_spread(u: np.ndarray) -> dict:
@@ -220,7 +221,7 @@ def main(argv: Sequence[str]) -> dict:
     for k, v in out.items():
         if not isinstance(v, list):
             print(f"{k:40s} {v if not isinstance(v, float) else f'{v:.4f}'}")
-    name = "flow_diagnostics.json" if not kw.get("ckpt") else f"flow_diagnostics_{Path(kw['ckpt']).stem}.json"
+    name = FLOW_DIAGNOSTICS if not kw.get("ckpt") else f"{Path(FLOW_DIAGNOSTICS).stem}_{Path(kw['ckpt']).stem}.json"
     write_json_atomic(run_dir / ANALYSIS_DIR / name, out)
     print(f"wrote {run_dir / ANALYSIS_DIR / name}")
     return out

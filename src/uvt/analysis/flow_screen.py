@@ -19,10 +19,8 @@ from pathlib import Path
 import pandas as pd
 from omegaconf import OmegaConf
 
-from uvt.analysis.flow import ANALYSIS_DIR
-from uvt.analysis.io import RunDirError, parse_overrides, read_metrics, resolve_run_dir
+from uvt.analysis.io import ANALYSIS_DIR, FLOW_DIAGNOSTICS, RunDirError, parse_overrides, read_metrics, resolve_run_dir
 
-DIAGNOSTICS = "flow_diagnostics.json"
 # column -> key of analysis/flow_diagnostics.json (normalised action units, as val/action_l1)
 OFFLINE = {
     "sampled L1": "sample_l1/steps=10/noise=1",
@@ -56,7 +54,7 @@ def job_row(job: Path) -> dict:
            "seed": int(cfg.seed), "val L1": metrics.get("policy/val/action_l1")}
     for step, success in (metrics.get("policy/eval_history") or {}).items():
         row[f"success @ {int(step)}"] = float(success)
-    diag = job / ANALYSIS_DIR / DIAGNOSTICS
+    diag = job / ANALYSIS_DIR / FLOW_DIAGNOSTICS
     if diag.is_file():
         d = json.loads(diag.read_text())
         row.update({col: d.get(key) for col, key in OFFLINE.items()})
@@ -96,7 +94,7 @@ def main(argv: Sequence[str]) -> pd.DataFrame:
         from uvt.analysis import flow
 
         for job in jobs:
-            if not (job / ANALYSIS_DIR / DIAGNOSTICS).is_file():
+            if not (job / ANALYSIS_DIR / FLOW_DIAGNOSTICS).is_file():
                 flow.main([f"run_dir={job}", f"batches={kw.get('batches', 10)}"])
     table = screen_table([job_row(j) for j in jobs])
     print(markdown(table))

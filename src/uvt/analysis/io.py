@@ -27,6 +27,8 @@ from uvt.data.hdf5 import DemoFile
 log = logging.getLogger(__name__)
 
 PRODUCE = "python train.py +experiment=<experiment>"   # what writes a run directory
+ANALYSIS_DIR = "analysis"   # a run's analyses; its record keeps analysis/*.json (uvt.report.records)
+FLOW_DIAGNOSTICS = "flow_diagnostics.json"   # uvt.analysis.flow writes it, uvt.analysis.flow_screen reads it
 SMOKE_COMMAND = ("train.py", "+experiment=smoke")      # run with sys.executable from the repo root
 POLICY_CKPT = "policy.ckpt"
 MVAE_CKPT = "mvae.pt"                                  # uvt.mvae.artifact.CKPT (not imported: it pulls Lightning)

@@ -163,12 +163,12 @@ def run(run_dir: str | Path, demos: int = 5, execute_steps: int | None = None, s
         cutoff: float = 0.25, episode: int = 0, key_map=None, policy=None) -> dict:
     """Policy vs demonstration on a run: write analysis/smoothness.png and smoothness.json; return the
     JSON. ``policy``: default the run's policy stage."""
-    from uvt.analysis.io import policy_vs_demo_series
+    from uvt.analysis.io import ANALYSIS_DIR, policy_vs_demo_series
 
     res = policy_vs_demo_series(run_dir, demos, execute_steps, policy=policy, split=split, key_map=key_map)
     series = res.series()
     table = smoothness_table(series, cutoff=cutoff)
-    out = Path(run_dir) / "analysis"
+    out = Path(run_dir) / ANALYSIS_DIR
     out.mkdir(parents=True, exist_ok=True)
     d = res.demo[0].shape[1]
     fig = plot_trajectories(series, episode=episode, dim_names=ACTION_NAMES_7 if d == 7 else None,

@@ -181,11 +181,11 @@ def plot_tsne(result: dict, label_keys: Sequence[str] | None = None, point_size:
 def run(run_dir: str | Path, max_points: int = 2000, seed: int = 0, perplexity: float = 30.0,
         chunk: int | None = None, key_map=None) -> dict:
     """Load a run's u_t and a_t, compare them, write analysis/tsne.png and tsne.json; return the metrics."""
-    from uvt.analysis.io import load_targets_with_actions
+    from uvt.analysis.io import ANALYSIS_DIR, load_targets_with_actions
 
     u, a_flat, labels = load_targets_with_actions(run_dir, chunk=chunk, key_map=key_map)
     res = compare_spaces(u, a_flat, labels, seed=seed, max_points=max_points, perplexity=perplexity)
-    out = Path(run_dir) / "analysis"
+    out = Path(run_dir) / ANALYSIS_DIR
     out.mkdir(parents=True, exist_ok=True)
     fig = plot_tsne(res)
     fig.savefig(out / "tsne.png", dpi=120, bbox_inches="tight")
